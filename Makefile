@@ -1,0 +1,41 @@
+# Quick start: `make demo` (train the default agent on CPU) and `make test` (the suite).
+# Each bootstraps .venv with nothing but Python >= 3.11 on the machine.
+PYTHON ?= python3
+VENV   ?= .venv
+PY     := $(VENV)/bin/python
+PIP    := $(PY) -m pip --disable-pip-version-check -q
+# Workers for the test suite (pytest-xdist); CI machines have 2 cores.
+JOBS   ?= 2
+
+.PHONY: demo test lint bench clean venv
+
+$(VENV)/bin/python:
+	@$(PYTHON) -c 'import sys; assert sys.version_info >= (3, 11), "jaxrl_ag needs Python >= 3.11, found " + sys.version.split()[0]'
+	$(PYTHON) -m venv $(VENV)
+	$(PIP) install --upgrade pip
+
+# One stamp per extra set, rebuilt when pyproject.toml changes.
+$(VENV)/.stamp-demo: pyproject.toml | $(VENV)/bin/python
+	$(PIP) install -e '.[viz,ckpt]'
+	@touch $@
+
+$(VENV)/.stamp-dev: pyproject.toml | $(VENV)/bin/python
+	$(PIP) install -e '.[dev]'
+	@touch $@ $(VENV)/.stamp-demo
+
+venv: $(VENV)/.stamp-dev
+
+demo: $(VENV)/.stamp-demo
+	$(PY) -m jaxrl_ag.cli demo
+
+test: $(VENV)/.stamp-dev
+	$(PY) -m pytest -q -n $(JOBS) tests
+
+lint: $(VENV)/.stamp-dev
+	$(PY) -m ruff check jaxrl_ag tests benchmarks
+
+bench: $(VENV)/.stamp-dev
+	$(PY) benchmarks/throughput.py
+
+clean:
+	rm -rf $(VENV) .pytest_cache .ruff_cache

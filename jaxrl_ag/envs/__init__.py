@@ -1,0 +1,14 @@
+"""Simulators. Each registers itself by import path, so heavy dependencies load only when made."""
+
+from jaxrl_ag.core.registry import register
+
+register(
+    "cartpole",
+    "jaxrl_ag.envs.cartpole:CartPole",
+    description="Gymnasium CartPole-v1, exactly (discrete push left/right)",
+)
+register(
+    "cartpole-continuous",
+    "jaxrl_ag.envs.cartpole:CartPoleContinuous",
+    description="CartPole-v1 dynamics with a continuous force a*force_mag, a in [-1, 1]",
+)
