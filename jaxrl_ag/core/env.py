@@ -79,6 +79,10 @@ class Env(Generic[TState, TParams]):
     therefore stay immutable after construction.
     """
 
+    # True where `step_env` ignores its key (deterministic dynamics): `AutoReset` then hands the step key to
+    # the reset directly instead of deriving a fresh one (each env-step already has its own key).
+    deterministic_step: bool = False
+
     def __init_subclass__(cls, **kwargs):
         super().__init_subclass__(**kwargs)
         for name in ("reset", "step"):

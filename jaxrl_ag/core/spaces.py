@@ -62,6 +62,12 @@ class Discrete(Space):
         return f"Discrete({self.n})"
 
     def sample(self, key: jax.Array) -> jax.Array:
+        if self.n & (self.n - 1) == 0:
+            # A power of two: the top log2(n) bits of one word are exactly uniform, and cost one threefry
+            # block where randint spends four (two bit draws plus a key split).
+            shift = 32 - (self.n.bit_length() - 1)
+            bits = jax.random.bits(key, (), jnp.uint32)
+            return (bits >> shift).astype(jnp.int32) if shift < 32 else jnp.zeros((), jnp.int32)
         return jax.random.randint(key, (), 0, self.n, dtype=jnp.int32)
 
     def contains(self, x: Any) -> jax.Array:
@@ -128,6 +134,8 @@ class Box(Space):
     def sample(self, key: jax.Array) -> jax.Array:
         """Uniform in the box where it is bounded; standard normal on unbounded axes (as gymnasium)."""
         low, high = jnp.asarray(self.low), jnp.asarray(self.high)
+        if self.bounded:  # the common case for action spaces: one uniform draw, no split, no normal
+            return jax.random.uniform(key, self.shape, self.dtype, low, high)
         k1, k2 = jax.random.split(key)
         finite = jnp.isfinite(low) & jnp.isfinite(high)
         uniform = jax.random.uniform(

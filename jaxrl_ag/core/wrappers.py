@@ -37,6 +37,10 @@ class Wrapper(Env):
     def unwrapped(self) -> Env:
         return self.env.unwrapped
 
+    @property
+    def deterministic_step(self) -> bool:
+        return self.env.deterministic_step
+
     def reset(self, key: jax.Array, params: Any = None) -> tuple[Any, Any]:
         return self.env.reset(key, params)
 
@@ -113,9 +117,11 @@ class AutoReset(Wrapper):
 
     def step(self, key: jax.Array, state: Any, action: Any, params: Any = None) -> Timestep:
         params = self.default_params if params is None else params
-        # fold_in costs one hash where split costs two; the step keeps `key`, the reset gets a fresh stream.
         ts = self.env.step(key, state, action, params)
-        reset_obs, reset_state = self.env.reset(jax.random.fold_in(key, 0x5EED), params)
+        # The reset needs a stream independent of the step's. If the step ignores its key, `key` itself is
+        # one; otherwise fold_in derives one (one hash, where split costs two).
+        reset_key = key if self.env.deterministic_step else jax.random.fold_in(key, 0x5EED)
+        reset_obs, reset_state = self.env.reset(reset_key, params)
         done = ts.done
         return ts.replace(
             obs=_select(done, reset_obs, ts.obs),

@@ -19,6 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
+from jaxrl_ag.core import rng
 from jaxrl_ag.core.env import Env, Timestep
 from jaxrl_ag.core.spaces import Box, Discrete
 
@@ -96,6 +97,7 @@ class CartPole(Env[CartPoleState, CartPoleParams]):
     """Gymnasium CartPole-v1 as a functional JAX environment (discrete actions {0, 1})."""
 
     continuous: bool = False
+    deterministic_step = True  # the dynamics use no randomness
 
     @property
     def name(self) -> str:
@@ -107,7 +109,7 @@ class CartPole(Env[CartPoleState, CartPoleParams]):
 
     def reset_env(self, key: jax.Array, params: CartPoleParams) -> tuple[jax.Array, CartPoleState]:
         b = params.reset_bound
-        x, x_dot, theta, theta_dot = jax.random.uniform(key, (4,), jnp.float32, -b, b)
+        x, x_dot, theta, theta_dot = rng.uniform(key, 4, -b, b)  # U(-0.05, 0.05)^4 as Gymnasium, 2 hashes
         state = CartPoleState(x, x_dot, theta, theta_dot, jnp.zeros((), bool))
         return state.obs, state
 
