@@ -7,8 +7,12 @@ obs, state = env.reset(jax.random.key(0), params)
 
 __version__ = "0.1.0"
 
-from jaxrl_ag import envs as _envs  # noqa: F401  (registers the simulators)
-from jaxrl_ag.core import (
+from jaxrl_ag import _xla_flags
+
+_xla_flags.apply()
+
+from jaxrl_ag import envs as _envs  # noqa: E402, F401  (registers the simulators)
+from jaxrl_ag.core import (  # noqa: E402
     AutoReset,
     Box,
     Discrete,
