@@ -1,0 +1,104 @@
+"""Which part of the cartpole step costs what: the library's step against variants with one piece swapped
+for its plain-JAX form, all through the same harness (`jaxrl_ag.throughput.scan_throughput`) and gymnax.
+
+Variants (each differs from `ours` in one place):
+- `ours`: the library as it is (bit-draw action sampling, key reuse in AutoReset, 2-hash reset);
+- `randint-sample`: actions from `jax.random.randint` (4 hashes) instead of one bit draw;
+- `foldin-reset-key`: AutoReset derives the reset key with `fold_in` even though cartpole ignores its key;
+- `uniform-reset`: the reset draws `jax.random.uniform(key, (4,))` (4 hashes) instead of `core.rng.uniform`;
+- `plain`: all three plain forms together (the library before the RNG savings);
+- `no-reset (bound)`: no reset at all (not valid semantics; an upper bound of what resets cost).
+
+    python benchmarks/throughput_variants.py 65536,262144 > benchmarks/results/throughput_variants_<card>.txt
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import warnings
+
+import jax
+import jax.numpy as jnp
+
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
+
+from jaxrl_ag import throughput as T  # noqa: E402
+from jaxrl_ag.core import AutoReset, Discrete, TimeLimit, Wrapper, make  # noqa: E402
+from jaxrl_ag.core.wrappers import _select  # noqa: E402
+from jaxrl_ag.envs.cartpole import CartPole, CartPoleState  # noqa: E402
+
+warnings.filterwarnings("ignore")
+
+
+class RandintDiscrete(Discrete):
+    def sample(self, key):
+        return jax.random.randint(key, (), 0, self.n, dtype=jnp.int32)
+
+
+class CartPoleRandint(CartPole):
+    def action_space(self, params=None):
+        return RandintDiscrete(2)
+
+
+class CartPoleUniformReset(CartPole):
+    def reset_env(self, key, params):
+        b = params.reset_bound
+        x, x_dot, theta, theta_dot = jax.random.uniform(key, (4,), jnp.float32, -b, b)
+        state = CartPoleState(x, x_dot, theta, theta_dot, jnp.zeros((), bool))
+        return state.obs, state
+
+
+class CartPolePlain(CartPoleUniformReset):
+    def action_space(self, params=None):
+        return RandintDiscrete(2)
+
+
+class AutoResetFoldIn(Wrapper):
+    def step(self, key, state, action, params=None):
+        ts = self.env.step(key, state, action, params)
+        obs_r, state_r = self.env.reset(jax.random.fold_in(key, 0x5EED), params)
+        return ts.replace(obs=_select(ts.done, obs_r, ts.obs), state=_select(ts.done, state_r, ts.state),
+                          info={**ts.info, "final_obs": ts.obs})
+
+
+class NoReset(Wrapper):
+    pass
+
+
+def fns(env, params):
+    space = env.action_space(params)
+
+    def step(key, state, action):
+        ts = env.step(key, state, action, params)
+        return ts.obs, ts.state, ts.reward, ts.done
+
+    return T.EnvFns(lambda k: env.reset(k, params), step, space.sample)
+
+
+def main() -> None:
+    _, params = make("cartpole")
+    variants = {
+        "gymnax": T.gymnax_fns("CartPole-v1"),
+        "ours": fns(AutoReset(TimeLimit(CartPole())), params),
+        "randint-sample": fns(AutoReset(TimeLimit(CartPoleRandint())), params),
+        "foldin-reset-key": fns(AutoResetFoldIn(TimeLimit(CartPole())), params),
+        "uniform-reset": fns(AutoReset(TimeLimit(CartPoleUniformReset())), params),
+        "plain": fns(AutoResetFoldIn(TimeLimit(CartPolePlain())), params),
+        "no-reset (bound)": fns(NoReset(TimeLimit(CartPole())), params),
+    }
+    batches = [int(x) for x in (sys.argv[1] if len(sys.argv) > 1 else "65536,262144").split(",")]
+    print(f"# {jax.devices()[0].device_kind}, jax {jax.__version__}; best of 2 rounds x 3 timed runs", flush=True)
+    for b in batches:
+        best = {}
+        for _ in range(2):  # interleaved rounds, so drift in clocks hits every variant alike
+            for name, f in variants.items():
+                r = T.scan_throughput(f.reset, f.step, f.sample, b, T.scan_length_for(b), min_run_s=0.3, repeats=3,
+                                      env="cartpole", impl=name)
+                best[name] = max(best.get(name, 0.0), r["steps_per_s"])
+        for name, s in best.items():
+            print(f"B={b:>7} {name:<18} {s:.3e} steps/s  x{s / best['gymnax']:.2f} gymnax", flush=True)
+
+
+if __name__ == "__main__":
+    main()
