@@ -1,0 +1,87 @@
+"""Vectorised evaluation of a policy: N whole episodes at once, on device."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from jaxrl_ag.core.env import Env
+
+# act(policy_params, obs, key) -> action, for one observation (vmapped here).
+ActFn = Callable[[Any, jax.Array, jax.Array], jax.Array]
+
+
+@struct.dataclass
+class EvalResult:
+    """Undiscounted returns of `num_episodes` episodes: `returns` (num_episodes,), `lengths` (num_episodes,)."""
+
+    returns: jax.Array
+    lengths: jax.Array
+
+    @property
+    def mean(self) -> jax.Array:
+        return self.returns.mean(-1)
+
+    @property
+    def std(self) -> jax.Array:
+        return self.returns.std(-1)
+
+
+def max_episode_steps(env_params: Any, default: int | None = None) -> int:
+    """The static episode bound used to size evaluation loops (`params.max_steps`)."""
+    value = getattr(env_params, "max_steps", default)
+    if value is None:
+        raise ValueError("evaluation needs a step bound: env params have no max_steps; pass max_steps=")
+    try:
+        return int(value)
+    except (TypeError, jax.errors.ConcretizationTypeError):
+        if default is None:
+            raise ValueError("env params' max_steps is traced (vmapped?); pass max_steps= explicitly") from None
+        return int(default)
+
+
+def evaluate(
+    env: Env,
+    env_params: Any,
+    act: ActFn,
+    policy_params: Any,
+    key: jax.Array,
+    num_episodes: int,
+    max_steps: int | None = None,
+    use_state: bool = False,
+) -> EvalResult:
+    """Run `num_episodes` episodes of `act` in parallel from fresh resets and return their returns.
+
+    `env` must end its episodes (terminated or truncated) within `max_steps` steps; a TimeLimit-wrapped env
+    from `jaxrl_ag.make` does. The loop stops as soon as every episode has ended. Pure and jittable.
+    `use_state=True` hands `act` the env state instead of the observation (planners on the true model).
+    """
+    limit = max_episode_steps(env_params, max_steps)
+    k_reset, k_run = jax.random.split(key)
+    obs, state = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(k_reset, num_episodes), env_params)
+    zeros = jnp.zeros((num_episodes,), jnp.float32)
+    carry = (0, obs, state, zeros, jnp.zeros((num_episodes,), jnp.int32), jnp.zeros((num_episodes,), bool))
+
+    def cond(c):
+        t, _, _, _, _, done = c
+        return (t < limit) & ~jnp.all(done)
+
+    def body(c):
+        t, obs, state, ret, length, done = c
+        k_act, k_step = jax.random.split(jax.random.fold_in(k_run, t))
+        seen = state if use_state else obs
+        actions = jax.vmap(act, in_axes=(None, 0, 0))(policy_params, seen, jax.random.split(k_act, num_episodes))
+        ts = jax.vmap(env.step, in_axes=(0, 0, 0, None))(
+            jax.random.split(k_step, num_episodes), state, actions, env_params
+        )
+        live = ~done
+        ret = ret + jnp.where(live, ts.reward, 0.0)
+        length = length + live.astype(jnp.int32)
+        return t + 1, ts.obs, ts.state, ret, length, done | ts.done
+
+    _, _, _, returns, lengths, _ = jax.lax.while_loop(cond, body, carry)
+    return EvalResult(returns, lengths)

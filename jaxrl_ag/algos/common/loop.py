@@ -1,0 +1,97 @@
+"""The shape every training run shares: one `lax.scan` over log intervals of a `lax.scan` over iterations.
+
+An algorithm supplies `init(key, hparams) -> state` and `iteration(state, it) -> (state, metrics)`, where `it`
+is the global iteration index (an unbatched int32, so `lax.cond` on it stays a real branch when seeds are
+vmapped). `Loop.run(state, start, n)` advances `n` log intervals from interval `start`; running 0..L in one
+call or in pieces gives the same result, which is what checkpoint/resume relies on.
+
+Per-iteration metrics are reduced per log interval: keys ending in `_sum` and the key `episodes` are summed,
+everything else is averaged. `episode_return` = `episode_return_sum / episodes` (NaN where no episode ended).
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from jaxrl_ag.algos.common.evaluate import EvalResult
+
+
+@struct.dataclass
+class Result:
+    """What `train(key)` returns: the final train state, metrics per log interval, the final evaluation."""
+
+    state: Any
+    metrics: dict[str, jax.Array]
+    eval: EvalResult
+
+
+def _reduce(metrics: dict[str, jax.Array]) -> dict[str, jax.Array]:
+    out = {}
+    for k, v in metrics.items():
+        out[k] = v.sum(0) if (k.endswith("_sum") or k == "episodes") else v.mean(0)
+    if "episode_return_sum" in out:
+        n = out["episodes"]
+        out["episode_return"] = jnp.where(n > 0, out["episode_return_sum"] / jnp.maximum(n, 1), jnp.nan)
+    if "episode_length_sum" in out:
+        n = out["episodes"]
+        out["episode_length"] = jnp.where(n > 0, out["episode_length_sum"] / jnp.maximum(n, 1), jnp.nan)
+    return out
+
+
+class _ProgressBar:
+    """Host side of the progress callback: a tqdm bar on a terminal, silent otherwise (CI logs)."""
+
+    def __init__(self, total: int, desc: str):
+        self.total, self.desc, self.bar = total, desc, None
+
+    def __call__(self, interval, metrics) -> None:
+        if not sys.stderr.isatty():
+            return
+        if self.bar is None:
+            from tqdm.auto import tqdm
+
+            self.bar = tqdm(total=self.total, desc=self.desc, unit="log", leave=False)
+        self.bar.n = int(interval) + 1
+        ret = float(metrics.get("episode_return", float("nan")))
+        self.bar.set_postfix_str(f"return {ret:7.1f}", refresh=False)
+        self.bar.refresh()
+        if self.bar.n >= self.total:
+            self.bar.close()
+            self.bar = None
+
+
+@dataclass(frozen=True)
+class Loop:
+    init: Callable[[jax.Array, Any], Any]
+    iteration: Callable[[Any, jax.Array], tuple[Any, dict[str, jax.Array]]]
+    num_logs: int
+    iters_per_log: int
+    progress: bool = False
+    desc: str = "train"
+
+    @property
+    def num_iters(self) -> int:
+        return self.num_logs * self.iters_per_log
+
+    def run(self, state: Any, start: int, n: int) -> tuple[Any, dict[str, jax.Array]]:
+        """Advance log intervals start .. start+n-1. Returns the state and metrics stacked (n, ...)."""
+        if not (0 <= start and n >= 0 and start + n <= self.num_logs):
+            raise ValueError(f"intervals {start}..{start + n} outside 0..{self.num_logs}")
+        bar = _ProgressBar(self.num_logs, self.desc) if self.progress else None
+
+        def interval(state, log_idx):
+            its = log_idx * self.iters_per_log + jnp.arange(self.iters_per_log, dtype=jnp.int32)
+            state, metrics = jax.lax.scan(self.iteration, state, its)
+            metrics = _reduce(metrics)
+            if bar is not None:
+                jax.debug.callback(bar, log_idx, {"episode_return": metrics.get("episode_return", jnp.nan)})
+            return state, metrics
+
+        return jax.lax.scan(interval, state, start + jnp.arange(n, dtype=jnp.int32))

@@ -1,0 +1,125 @@
+"""Flax (linen) networks shared by the algorithms. Parameters are plain pytrees, so seeds vmap."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+ACTIVATIONS: dict[str, Callable[[jax.Array], jax.Array]] = {
+    "relu": nn.relu,
+    "tanh": nn.tanh,
+    "elu": nn.elu,
+    "gelu": nn.gelu,
+    "silu": nn.silu,
+}
+
+
+def activation(name: str) -> Callable[[jax.Array], jax.Array]:
+    if name not in ACTIVATIONS:
+        raise ValueError(f"unknown activation {name!r}; valid: {', '.join(ACTIVATIONS)}")
+    return ACTIVATIONS[name]
+
+
+def _dense(features: int, scale: float = np.sqrt(2)) -> nn.Dense:
+    # Orthogonal init with gain sqrt(2) for hidden layers (Engstrom et al. 2020, "Implementation Matters in
+    # Deep Policy Gradients", sec. 3; the PureJaxRL/CleanRL default).
+    return nn.Dense(features, kernel_init=nn.initializers.orthogonal(scale), bias_init=nn.initializers.zeros)
+
+
+class MLP(nn.Module):
+    """Dense layers with an activation after each, optional LayerNorm before the activation.
+
+    Input (..., d_in) -> output (..., hidden[-1]) (no output layer).
+    """
+
+    hidden: Sequence[int] = (64, 64)
+    act: str = "tanh"
+    layer_norm: bool = False
+
+    @nn.compact
+    def __call__(self, x: jax.Array) -> jax.Array:
+        f = activation(self.act)
+        for width in self.hidden:
+            x = _dense(width)(x)
+            if self.layer_norm:
+                x = nn.LayerNorm()(x)
+            x = f(x)
+        return x
+
+
+class QNetwork(nn.Module):
+    """Q-values for a discrete action space: obs (..., d) -> (..., num_actions).
+
+    `dueling=True` uses the dueling head of Wang et al. 2016 (eq. 9): Q = V + A - mean(A).
+    """
+
+    num_actions: int
+    hidden: Sequence[int] = (64, 64)
+    act: str = "relu"
+    layer_norm: bool = False
+    dueling: bool = False
+
+    @nn.compact
+    def __call__(self, obs: jax.Array) -> jax.Array:
+        h = MLP(self.hidden, self.act, self.layer_norm)(obs)
+        if not self.dueling:
+            return _dense(self.num_actions, 1.0)(h)
+        value = _dense(1, 1.0)(h)
+        adv = _dense(self.num_actions, 1.0)(h)
+        return value + adv - adv.mean(axis=-1, keepdims=True)
+
+
+class CategoricalActor(nn.Module):
+    """Logits of a categorical policy: obs (..., d) -> (..., num_actions)."""
+
+    num_actions: int
+    hidden: Sequence[int] = (64, 64)
+    act: str = "tanh"
+
+    @nn.compact
+    def __call__(self, obs: jax.Array) -> jax.Array:
+        # Small last-layer gain keeps the initial policy close to uniform (Andrychowicz et al. 2021, sec. 3.2).
+        return _dense(self.num_actions, 0.01)(MLP(self.hidden, self.act)(obs))
+
+
+class GaussianActor(nn.Module):
+    """Mean and log-std of a diagonal Gaussian policy: obs (..., d) -> ((..., k), (k,)).
+
+    The log-std is a state-independent parameter, initialised to `log_std_init`.
+    """
+
+    action_dim: int
+    hidden: Sequence[int] = (64, 64)
+    act: str = "tanh"
+    log_std_init: float = 0.0
+
+    @nn.compact
+    def __call__(self, obs: jax.Array) -> tuple[jax.Array, jax.Array]:
+        mean = _dense(self.action_dim, 0.01)(MLP(self.hidden, self.act)(obs))
+        log_std = self.param("log_std", nn.initializers.constant(self.log_std_init), (self.action_dim,))
+        return mean, log_std
+
+
+class ValueNetwork(nn.Module):
+    """State value: obs (..., d) -> (...)."""
+
+    hidden: Sequence[int] = (64, 64)
+    act: str = "tanh"
+
+    @nn.compact
+    def __call__(self, obs: jax.Array) -> jax.Array:
+        return jnp.squeeze(_dense(1, 1.0)(MLP(self.hidden, self.act)(obs)), -1)
+
+
+def gaussian_log_prob(mean: jax.Array, log_std: jax.Array, x: jax.Array) -> jax.Array:
+    """Log-density of a diagonal Gaussian, summed over the last axis."""
+    z = (x - mean) * jnp.exp(-log_std)
+    return jnp.sum(-0.5 * z**2 - log_std - 0.5 * jnp.log(2 * jnp.pi), axis=-1)
+
+
+def gaussian_entropy(log_std: jax.Array) -> jax.Array:
+    return jnp.sum(log_std + 0.5 * jnp.log(2 * jnp.pi * jnp.e), axis=-1)

@@ -1,0 +1,262 @@
+"""DQN (Mnih et al. 2015, "Human-level control through deep reinforcement learning") as one jitted scan.
+
+Replay ring buffer on device (`algos/common/replay.py`), target network (hard or Polyak), epsilon-greedy
+with a linear schedule, Huber or MSE loss, optional double DQN (van Hasselt et al. 2016) and dueling head
+(Wang et al. 2016).
+`num_envs` environments step together through `AutoReset`; s' is `info["final_obs"]`, so truncated
+transitions bootstrap and terminated ones do not.
+
+    cfg = dqn.Config(env="cartpole")
+    train = dqn.make_train(cfg)
+    result = jax.jit(jax.vmap(train))(jax.random.split(jax.random.key(0), 16))   # 16 seeds, one call
+
+`learning_rate`, `gamma`, `tau` and the epsilon schedule are `HParams` fields: pass a batch of them as the
+second argument of `train` to vmap over hyperparameters too.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import optax
+from flax import struct
+
+from jaxrl_ag.algos.common import config as C
+from jaxrl_ag.algos.common import replay
+from jaxrl_ag.algos.common.evaluate import evaluate
+from jaxrl_ag.algos.common.loop import Loop, Result
+from jaxrl_ag.algos.common.networks import QNetwork
+from jaxrl_ag.core.wrappers import AutoReset, EpisodeStats
+
+
+@dataclass(frozen=True)
+class Config:
+    """DQN settings. The defaults are rejax's published CartPole-v1 DQN config
+    (`configs/gymnax/cartpole.yaml` in keraJLi/rejax: 10 envs, 5 updates of batch 100 per step, dueling
+    double DQN, swish, Polyak 0.98 once per env step, MSE loss, epsilon 1 -> 0.05 over half the run) with
+    one change: the learning rate starts at 1.5e-3 and decays linearly to 0, which steadies the final greedy
+    policy (16 seeds on an H100: 15 >= 475 against 14 with rejax's constant 1e-3;
+    benchmarks/results/training_*.json)."""
+
+    env: str = "cartpole"
+    env_params: dict[str, Any] = field(default_factory=dict)
+    num_envs: int = 10
+    total_steps: int = 100_000
+    buffer_size: int = 50_000
+    batch_size: int = 100
+    learning_starts: int = 5_000  # env steps before the first update
+    updates_per_iter: int = 5  # gradient updates per vector-env step (of num_envs transitions)
+    learning_rate: float = 1.5e-3
+    lr_anneal: bool = True  # linear decay to 0 over the run
+    gamma: float = 0.99
+    eps_start: float = 1.0
+    eps_end: float = 0.05
+    eps_fraction: float = 0.5  # fraction of the run over which epsilon decays linearly
+    target_period: int = 5  # updates between target updates (= once per env step with updates_per_iter=5)
+    tau: float = 0.02  # target <- tau * online + (1 - tau) * target
+    loss: str = "mse"  # "mse" or "huber" (delta = 1, the seed's choice)
+    double: bool = True
+    dueling: bool = True
+    hidden: tuple[int, ...] = (64, 64)
+    activation: str = "silu"  # = swish
+    layer_norm: bool = False
+    max_grad_norm: float = 10.0
+    num_logs: int = 50  # metric points along the run
+    eval_episodes: int = 128  # greedy episodes at the end of training
+    progress: bool = False  # a progress bar through jax.debug.callback (leave off when vmapping seeds)
+
+    def __post_init__(self):
+        C.positive(self, "num_envs", "total_steps", "buffer_size", "batch_size", "updates_per_iter",
+                   "learning_rate", "target_period", "num_logs", "eval_episodes", "max_grad_norm")
+        C.in_unit_interval(self, "gamma", "eps_start", "eps_end", "eps_fraction")
+        C.in_unit_interval(self, "tau")
+        C.require(self.tau > 0, f"Config.tau must be > 0, got {self.tau}")
+        C.require(self.learning_starts >= 0, f"Config.learning_starts must be >= 0, got {self.learning_starts}")
+        C.require(self.batch_size <= self.buffer_size,
+                  f"Config.batch_size ({self.batch_size}) is larger than the buffer ({self.buffer_size})")
+        C.require(self.loss in ("huber", "mse"), f"Config.loss must be 'huber' or 'mse', got {self.loss!r}")
+        C.require(self.num_iters >= 1, f"total_steps={self.total_steps} is too small for "
+                  f"num_envs={self.num_envs} x num_logs={self.num_logs}")
+        C.require(max(self.learning_starts, self.batch_size) <= self.total_steps,
+                  "learning_starts/batch_size exceed total_steps: the run would never learn")
+        C.make_env_for(self, "DQN", discrete=True)
+
+    @property
+    def iters_per_log(self) -> int:
+        return self.total_steps // (self.num_envs * self.num_logs)
+
+    @property
+    def num_iters(self) -> int:
+        return self.iters_per_log * self.num_logs
+
+    @property
+    def env_steps(self) -> int:
+        """Env steps actually taken (total_steps rounded down to whole log intervals)."""
+        return self.num_iters * self.num_envs
+
+    def hparams(self) -> HParams:
+        return HParams(
+            **{f.name: jnp.asarray(getattr(self, f.name), jnp.float32) for f in dataclasses.fields(HParams)}
+        )
+
+
+@struct.dataclass
+class HParams:
+    """The hyperparameters that may be arrays (vmapped over)."""
+
+    learning_rate: jax.Array
+    gamma: jax.Array
+    tau: jax.Array
+    eps_start: jax.Array
+    eps_end: jax.Array
+    eps_fraction: jax.Array
+
+
+@struct.dataclass
+class TrainState:
+    params: Any
+    target_params: Any
+    opt_state: Any
+    buffer: Any
+    env_state: Any
+    obs: jax.Array
+    key: jax.Array
+    updates: jax.Array  # int32, gradient updates so far
+    hp: HParams
+
+
+def make_network(cfg: Config, num_actions: int) -> QNetwork:
+    return QNetwork(num_actions, cfg.hidden, cfg.activation, cfg.layer_norm, cfg.dueling)
+
+
+def make_act(cfg: Config):
+    """Greedy policy `act(params, obs, key) -> action` for one observation."""
+    env, env_params = C.make_env_for(cfg, "DQN", discrete=True)
+    net = make_network(cfg, env.action_space(env_params).n)
+
+    def act(params, obs, key):
+        return jnp.argmax(net.apply(params, obs), axis=-1).astype(jnp.int32)
+
+    return act
+
+
+def make_loop(cfg: Config) -> tuple[Loop, Any]:
+    """The pieces of a run: the `Loop` (init + iteration) and a `finish(state, metrics) -> Result`."""
+    base_env, env_params = C.make_env_for(cfg, "DQN", discrete=True)
+    env = EpisodeStats(AutoReset(base_env))
+    num_actions = env.action_space(env_params).n
+    obs_shape = env.observation_space(env_params).shape
+    net = make_network(cfg, num_actions)
+    tx = optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm), optax.scale_by_adam())
+    start_iter = -(-cfg.learning_starts // cfg.num_envs)  # first iteration with updates
+    total_updates = max(1, (cfg.num_iters - start_iter) * cfg.updates_per_iter)
+    n = cfg.num_envs
+
+    def init(key: jax.Array, hp: HParams | None = None) -> TrainState:
+        hp = cfg.hparams() if hp is None else hp
+        k_net, k_env, key = jax.random.split(key, 3)
+        params = net.init(k_net, jnp.zeros(obs_shape))
+        obs, env_state = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(k_env, n), env_params)
+        example = {
+            "obs": jnp.zeros(obs_shape),
+            "action": jnp.zeros((), jnp.int32),
+            "reward": jnp.zeros(()),
+            "next_obs": jnp.zeros(obs_shape),
+            "terminated": jnp.zeros(()),
+        }
+        return TrainState(params, params, tx.init(params), replay.init(example, cfg.buffer_size), env_state, obs, key,
+                          jnp.zeros((), jnp.int32), hp)
+
+    def loss_fn(params, target_params, batch, gamma):
+        q = net.apply(params, batch["obs"])
+        q_sa = jnp.take_along_axis(q, batch["action"][:, None], axis=-1)[:, 0]
+        q_next_target = net.apply(target_params, batch["next_obs"])
+        if cfg.double:
+            a_next = jnp.argmax(net.apply(params, batch["next_obs"]), axis=-1)
+            q_next = jnp.take_along_axis(q_next_target, a_next[:, None], axis=-1)[:, 0]
+        else:
+            q_next = q_next_target.max(axis=-1)
+        target = batch["reward"] + gamma * (1.0 - batch["terminated"]) * jax.lax.stop_gradient(q_next)
+        err = q_sa - target
+        loss = optax.huber_loss(err).mean() if cfg.loss == "huber" else 0.5 * jnp.mean(err**2)
+        return loss, q_sa.mean()
+
+    def update(state: TrainState, key: jax.Array):
+        batch = replay.sample(state.buffer, key, cfg.batch_size)
+        (loss, q_mean), grads = jax.value_and_grad(loss_fn, has_aux=True)(
+            state.params, state.target_params, batch, state.hp.gamma
+        )
+        frac = state.updates / total_updates
+        lr = state.hp.learning_rate * (1.0 - frac if cfg.lr_anneal else 1.0)
+        steps, opt_state = tx.update(grads, state.opt_state, state.params)
+        params = optax.apply_updates(state.params, jax.tree.map(lambda g: -lr * g, steps))
+        updates = state.updates + 1
+        tau = jnp.where(updates % cfg.target_period == 0, state.hp.tau, 0.0)
+        target = optax.incremental_update(params, state.target_params, tau)
+        state = state.replace(params=params, target_params=target, opt_state=opt_state, updates=updates)
+        return state, (loss, q_mean)
+
+    def iteration(state: TrainState, it: jax.Array):
+        key, k_explore, k_rand, k_step, k_upd = jax.random.split(state.key, 5)
+        hp = state.hp
+        progress = it.astype(jnp.float32) / (hp.eps_fraction * cfg.num_iters)
+        eps = hp.eps_start + (hp.eps_end - hp.eps_start) * jnp.clip(progress, 0.0, 1.0)
+        greedy = jnp.argmax(net.apply(state.params, state.obs), axis=-1)
+        random = jax.random.randint(k_rand, (n,), 0, num_actions)
+        action = jnp.where(jax.random.uniform(k_explore, (n,)) < eps, random, greedy).astype(jnp.int32)
+        ts = jax.vmap(env.step, in_axes=(0, 0, 0, None))(jax.random.split(k_step, n), state.env_state, action,
+                                                          env_params)
+        transitions = {
+            "obs": state.obs,
+            "action": action,
+            "reward": ts.reward,
+            "next_obs": ts.info["final_obs"],
+            "terminated": ts.terminated.astype(jnp.float32),
+        }
+        state = state.replace(buffer=replay.add(state.buffer, transitions), env_state=ts.state, obs=ts.obs, key=key)
+
+        def learn(state):
+            state, (loss, q) = jax.lax.scan(update, state, jax.random.split(k_upd, cfg.updates_per_iter))
+            return state, loss.mean(), q.mean()
+
+        def wait(state):
+            return state, jnp.zeros(()), jnp.zeros(())
+
+        state, loss, q_mean = jax.lax.cond(it >= start_iter, learn, wait, state)
+        done = ts.info["episode_done"]
+        metrics = {
+            "episode_return_sum": jnp.sum(jnp.where(done, ts.info["episode_return"], 0.0)),
+            "episode_length_sum": jnp.sum(jnp.where(done, ts.info["episode_length"], 0)).astype(jnp.float32),
+            "episodes": jnp.sum(done).astype(jnp.int32),
+            "loss": loss,
+            "q_mean": q_mean,
+            "epsilon": eps,
+        }
+        return state, metrics
+
+    act = make_act(cfg)
+    loop = Loop(init, iteration, cfg.num_logs, cfg.iters_per_log, cfg.progress, "dqn")
+
+    def finish(state: TrainState, metrics: dict[str, jax.Array]) -> Result:
+        k_eval = jax.random.fold_in(state.key, 0xE7A1)
+        result = evaluate(base_env, env_params, act, state.params, k_eval, cfg.eval_episodes)
+        steps = (jnp.arange(1, cfg.num_logs + 1) * cfg.iters_per_log * n).astype(jnp.int32)
+        return Result(state, {**metrics, "env_steps": steps[-metrics["episodes"].shape[0]:]}, result)
+
+    return loop, finish
+
+
+def make_train(cfg: Config):
+    """`train(key, hparams=None) -> Result`: a whole run, pure and jittable; vmap it over keys (and hparams)."""
+    loop, finish = make_loop(cfg)
+
+    def train(key: jax.Array, hp: HParams | None = None) -> Result:
+        state = loop.init(key, hp)
+        state, metrics = loop.run(state, 0, loop.num_logs)
+        return finish(state, metrics)
+
+    return train

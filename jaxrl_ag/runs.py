@@ -1,0 +1,309 @@
+"""Training runs on disk: what `jaxrl-ag train`, `eval` and `baseline` do.
+
+A run directory holds `config.json` (algorithm, config, seeds, versions), `metrics.csv` (one row per log
+interval and seed), `curve.png` (training episode return vs env steps), `result.json` (the summary that
+`--json` prints) and `checkpoint/` (the final train state of every seed, Orbax). With
+`checkpoint_every=K` the state is also saved every K log intervals, and `resume=True` continues an
+interrupted run from its last checkpoint with the same result as an uncut run.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import os
+import platform
+import shutil
+import time
+import warnings
+from collections.abc import Sequence
+from functools import partial
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxrl_ag import __version__
+from jaxrl_ag.algos import get as get_algo
+from jaxrl_ag.algos.common import checkpoint
+from jaxrl_ag.algos.common.config import to_dict
+from jaxrl_ag.algos.common.evaluate import evaluate
+
+SOLVED = {"cartpole": 475.0, "cartpole-continuous": 475.0}  # Gymnasium's reward_threshold for CartPole-v1
+
+
+def build_config(algo: str, env: str, overrides: dict[str, Any]) -> Any:
+    """The algorithm's config with `overrides`; ValueError (before anything compiles) if a value is bad."""
+    spec = get_algo(algo)
+    fields = {f.name: f for f in dataclasses.fields(spec.config)}
+    unknown = sorted(set(overrides) - set(fields))
+    if unknown:
+        raise ValueError(f"{algo} has no setting {unknown[0]!r}; valid: {', '.join(sorted(fields))}")
+    return spec.config(env=env, **overrides)
+
+
+def _prepare_dir(out: str, overwrite: bool) -> str:
+    out = os.path.abspath(out)
+    if os.path.exists(out) and os.listdir(out):
+        if not overwrite:
+            raise FileExistsError(f"run directory {out} exists and is not empty; pass --overwrite to replace it")
+        shutil.rmtree(out)
+    os.makedirs(out, exist_ok=True)
+    return out
+
+
+def _versions() -> dict[str, str]:
+    return {"jaxrl_ag": __version__, "jax": jax.__version__, "python": platform.python_version(),
+            "device": jax.devices()[0].device_kind, "backend": jax.default_backend()}
+
+
+def _eval_summary(env_name: str, returns: np.ndarray) -> dict[str, Any]:
+    """returns: (seeds, episodes)."""
+    per_seed = returns.mean(axis=1)
+    out = {
+        "eval_return_mean": float(returns.mean()),
+        "eval_return_std": float(returns.std()),
+        "eval_episodes": int(returns.size),
+        "eval_return_mean_per_seed": [round(float(x), 2) for x in per_seed],
+    }
+    if env_name in SOLVED:
+        out["seeds_solved"] = int((per_seed >= SOLVED[env_name]).sum())
+    return out
+
+
+def write_metrics(path: str, metrics: dict[str, np.ndarray]) -> None:
+    """metrics: each (seeds, num_logs). One CSV row per (log interval, seed)."""
+    keys = [k for k in metrics if k != "env_steps"]
+    seeds, logs = metrics["episodes"].shape
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["env_steps", "seed", *keys])
+        for i in range(logs):
+            for s in range(seeds):
+                w.writerow([int(metrics["env_steps"][s, i]), s, *[f"{float(metrics[k][s, i]):.6g}" for k in keys]])
+
+
+def plot_curve(path: str, metrics: dict[str, np.ndarray], title: str) -> bool:
+    """Training episode return vs env steps; one thin line per seed and the seed mean. False if no matplotlib."""
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        return False
+    steps = metrics["env_steps"][0]
+    ret = metrics["episode_return"]
+    fig, ax = plt.subplots(figsize=(6, 3.6), dpi=120)
+    for r in ret:
+        ax.plot(steps, r, color="tab:blue", alpha=0.25, lw=0.8)
+    with warnings.catch_warnings():  # intervals in which no episode ended are NaN for every seed
+        warnings.simplefilter("ignore", RuntimeWarning)
+        mean = np.nanmean(ret, axis=0)
+    ax.plot(steps, mean, color="tab:blue", lw=2, label=f"mean of {ret.shape[0]} seed(s)")
+    ax.set_xlabel("env steps")
+    ax.set_ylabel("training episode return")
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend(loc="lower right")
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return True
+
+
+def train(
+    algo: str,
+    cfg: Any,
+    *,
+    seeds: int = 1,
+    seed: int = 0,
+    out: str | None = None,
+    overwrite: bool = False,
+    checkpoint_every: int | None = None,
+    resume: bool = False,
+    stop_after: int | None = None,
+    log: Any = print,
+) -> dict[str, Any]:
+    """Train `seeds` seeds of `algo` in one vmapped, jitted call; write the run directory `out` if given.
+
+    `stop_after=N` ends the job after N log intervals with a checkpoint and no evaluation (a time-boxed or
+    pre-empted job); `resume=True` later continues it to the same result as an uncut run.
+    """
+    spec = get_algo(algo)
+    if seeds < 1:
+        raise ValueError(f"seeds must be >= 1, got {seeds}")
+    if checkpoint_every is not None and checkpoint_every < 1:
+        raise ValueError(f"checkpoint_every must be >= 1, got {checkpoint_every}")
+    if (checkpoint_every or resume) and out is None:
+        raise ValueError("checkpoints need a run directory (--out)")
+    if seeds == 1 and not cfg.progress:
+        cfg = dataclasses.replace(cfg, progress=True)
+    if resume:
+        out = os.path.abspath(out)
+        saved = json.load(open(os.path.join(out, "config.json")))
+        if saved["config"] != json.loads(json.dumps(to_dict(cfg))) or saved["seeds"] != seeds or saved["seed"] != seed:
+            raise ValueError(f"--resume: config, seeds or seed differ from the run in {out}")
+    elif out is not None:
+        out = _prepare_dir(out, overwrite)
+        with open(os.path.join(out, "config.json"), "w") as f:
+            json.dump({"algo": algo, "env": cfg.env, "seeds": seeds, "seed": seed, "config": to_dict(cfg),
+                       "versions": _versions()}, f, indent=2)
+
+    loop, finish = spec.make_loop(cfg)
+    keys = jax.random.split(jax.random.key(seed), seeds)
+    t0 = time.perf_counter()
+    init = jax.jit(jax.vmap(loop.init))
+    state = init(keys)
+    chunk = checkpoint_every or loop.num_logs
+    ckpt_dir = os.path.join(out, "checkpoint") if out else None
+    start, metrics_parts = 0, []
+    if resume and os.path.exists(os.path.join(ckpt_dir, "progress.json")):
+        progress = json.load(open(os.path.join(ckpt_dir, "progress.json")))
+        start = progress["intervals"]
+        saved = checkpoint.restore(os.path.join(ckpt_dir, "state"), {"state": state, "metrics": _metrics_like(
+            loop, state, start)})
+        state, metrics_parts = saved["state"], [saved["metrics"]]
+        log(f"resuming {algo} on {cfg.env} from interval {start}/{loop.num_logs}")
+
+    @partial(jax.jit, static_argnums=(1, 2))
+    def run(state, start, n):
+        return jax.vmap(loop.run, in_axes=(0, None, None))(state, start, n)
+
+    compile_s = None
+    end = loop.num_logs if stop_after is None else min(loop.num_logs, stop_after)
+    while start < end:
+        n = min(chunk, end - start)
+        tc = time.perf_counter()
+        compiled = run.lower(state, start, n).compile()
+        compile_s = (compile_s or 0.0) + time.perf_counter() - tc
+        state, m = compiled(state)
+        metrics_parts.append(m)
+        start += n
+        if ckpt_dir is not None and (checkpoint_every or start == end):
+            merged = jax.tree.map(lambda *xs: jnp.concatenate(xs, axis=1), *metrics_parts)
+            checkpoint.save(os.path.join(ckpt_dir, "state"), {"state": state, "metrics": merged}, overwrite=True)
+            with open(os.path.join(ckpt_dir, "progress.json"), "w") as f:
+                json.dump({"intervals": start, "num_logs": loop.num_logs}, f)
+    if start < loop.num_logs:
+        log(f"stopped after {start}/{loop.num_logs} log intervals; continue with resume=True (--resume)")
+        return {"env": cfg.env, "algo": algo, "stopped_at": start, "num_logs": loop.num_logs, "run_dir": out}
+    metrics = jax.tree.map(lambda *xs: jnp.concatenate(xs, axis=1), *metrics_parts)
+    result = jax.jit(jax.vmap(finish))(state, metrics)
+    returns = np.asarray(jax.block_until_ready(result.eval.returns))
+    wall_s = time.perf_counter() - t0
+
+    np_metrics = {k: np.asarray(v) for k, v in result.metrics.items()}
+    summary = {"env": cfg.env, "algo": algo, **_eval_summary(cfg.env, returns), "env_steps": int(cfg.env_steps),
+               "seeds": seeds, "wall_s": round(wall_s, 2), "compile_s": round(compile_s or 0.0, 2),
+               "device": jax.devices()[0].device_kind}
+    if out is not None:
+        write_metrics(os.path.join(out, "metrics.csv"), np_metrics)
+        plot_curve(os.path.join(out, "curve.png"), np_metrics, f"{algo} on {cfg.env}")
+        with open(os.path.join(out, "result.json"), "w") as f:
+            json.dump(summary, f, indent=2)
+        summary["run_dir"] = out
+    return summary
+
+
+def _metrics_like(loop: Any, state: Any, intervals: int) -> dict[str, jax.Array]:
+    """Zero metrics shaped like `intervals` log intervals of a vmapped run (a restore target)."""
+    shapes = jax.eval_shape(jax.vmap(lambda s: loop.run(s, 0, 1)[1]), state)
+    return jax.tree.map(lambda s: jnp.zeros((s.shape[0], intervals) + s.shape[2:], s.dtype), shapes)
+
+
+def load_run(run_dir: str) -> tuple[str, Any, dict[str, Any]]:
+    path = os.path.join(os.path.abspath(run_dir), "config.json")
+    if not os.path.exists(path):
+        raise ValueError(f"{run_dir} is not a run directory (no config.json)")
+    saved = json.load(open(path))
+    spec = get_algo(saved["algo"])
+    raw = saved["config"]
+    fields = {f.name for f in dataclasses.fields(spec.config)}
+    cfg = spec.config(**{k: tuple(v) if isinstance(v, list) else v for k, v in raw.items() if k in fields})
+    return saved["algo"], cfg, saved
+
+
+def evaluate_run(run_dir: str, episodes: int = 1000, seed: int = 1) -> dict[str, Any]:
+    """Greedy evaluation of every seed's final policy in a run directory: `episodes` episodes per seed."""
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes}")
+    algo, cfg, saved = load_run(run_dir)
+    spec = get_algo(algo)
+    loop, _ = spec.make_loop(cfg)
+    keys = jax.random.split(jax.random.key(saved["seed"]), saved["seeds"])
+    like = jax.jit(jax.vmap(loop.init))(keys)
+    ckpt = os.path.join(os.path.abspath(run_dir), "checkpoint", "state")
+    metrics_like = _metrics_like(loop, like, loop.num_logs)
+    state = checkpoint.restore(ckpt, {"state": like, "metrics": metrics_like})["state"]
+    from jaxrl_ag.core.registry import make
+
+    env, env_params = make(cfg.env, **dict(cfg.env_params))
+    act = spec.make_act(cfg)
+    t0 = time.perf_counter()
+    eval_keys = jax.random.split(jax.random.key(seed), saved["seeds"])
+    res = jax.jit(jax.vmap(lambda p, k: evaluate(env, env_params, act, p, k, episodes)))(state.params, eval_keys)
+    returns = np.asarray(jax.block_until_ready(res.returns))
+    return {"env": cfg.env, "algo": algo, **_eval_summary(cfg.env, returns), "env_steps": int(cfg.env_steps),
+            "seeds": saved["seeds"], "wall_s": round(time.perf_counter() - t0, 2),
+            "device": jax.devices()[0].device_kind, "run_dir": os.path.abspath(run_dir)}
+
+
+def evaluate_reference(env_name: str, name: str, episodes: int = 1000, seed: int = 0,
+                       env_overrides: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Evaluate a hand-written or model-based reference controller for `episodes` episodes."""
+    from jaxrl_ag.algos.baselines import make_reference
+    from jaxrl_ag.core.registry import make
+
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes}")
+    env, params = make(env_name, **(env_overrides or {}))
+    ref = make_reference(env_name, name, env, params)
+    t0 = time.perf_counter()
+    res = jax.jit(lambda k: evaluate(env, params, ref.act, ref.act_params, k, episodes, use_state=ref.use_state))(
+        jax.random.key(seed))
+    returns = np.asarray(jax.block_until_ready(res.returns))[None]
+    out = {"env": env_name, "algo": f"baseline:{name}", **_eval_summary(env_name, returns), "env_steps": 0,
+           "wall_s": round(time.perf_counter() - t0, 2), "description": ref.description}
+    out.pop("eval_return_mean_per_seed")
+    out.pop("seeds_solved", None)
+    out["min_return"] = float(returns.min())
+    return out
+
+
+def parse_overrides(pairs: Sequence[str], cfg_cls: type) -> dict[str, Any]:
+    """`["lr=1e-3", "hidden=64,64"]` -> typed values for the config's fields (ValueError if malformed)."""
+    fields = {f.name: f for f in dataclasses.fields(cfg_cls)}
+    out: dict[str, Any] = {}
+    for pair in pairs:
+        name, sep, text = pair.partition("=")
+        if not sep:
+            raise ValueError(f"--set expects NAME=VALUE, got {pair!r}")
+        if name not in fields:
+            raise ValueError(f"no setting {name!r}; valid: {', '.join(sorted(fields))}")
+        default = fields[name].default
+        if default is dataclasses.MISSING and fields[name].default_factory is not dataclasses.MISSING:
+            default = fields[name].default_factory()
+        out[name] = _parse_value(name, text, default)
+    return out
+
+
+def _parse_value(name: str, text: str, default: Any) -> Any:
+    try:
+        if isinstance(default, bool):
+            if text.lower() not in ("true", "false", "1", "0", "yes", "no"):
+                raise ValueError
+            return text.lower() in ("true", "1", "yes")
+        if isinstance(default, int):
+            return int(text.replace("_", ""))
+        if isinstance(default, float):
+            return float(text)
+        if isinstance(default, tuple):
+            return tuple(int(t) for t in text.split(",") if t)
+        if isinstance(default, dict):
+            return json.loads(text)
+        return text
+    except (ValueError, json.JSONDecodeError):
+        raise ValueError(f"bad value for {name}: {text!r} (expected {type(default).__name__})") from None

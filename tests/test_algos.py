@@ -1,0 +1,164 @@
+"""The training algorithms and references: they learn, resume exactly, refuse bad configs, and the
+references reproduce the cartpole seed's numbers. Budgets are CPU-sized; full runs are in benchmarks/."""
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxrl_ag
+from jaxrl_ag.algos import dqn, pg
+from jaxrl_ag.algos.baselines import cartpole_naive, make_reference
+from jaxrl_ag.algos.common import checkpoint
+from jaxrl_ag.algos.common.evaluate import evaluate
+from jaxrl_ag.algos.mpc import MPPI, cartpole_cost
+
+
+def _train(make_train, cfg, seeds=2, key=0):
+    return jax.jit(jax.vmap(make_train(cfg)))(jax.random.split(jax.random.key(key), seeds))
+
+
+def test_dqn_learns_cartpole():
+    cfg = dqn.Config(total_steps=30_000, learning_starts=2_000, num_logs=10, eval_episodes=32)
+    result = _train(dqn.make_train, cfg)
+    chex.assert_shape(result.eval.returns, (2, 32))
+    chex.assert_shape(result.metrics["episode_return"], (2, 10))
+    # Random play lasts ~22 steps; 30k steps of DQN must do much better on both seeds.
+    assert float(result.eval.returns.mean(1).min()) > 100.0, result.eval.returns.mean(1)
+    assert bool(jnp.all(jnp.isfinite(result.metrics["loss"])))
+
+
+def test_ppo_learns_cartpole():
+    cfg = pg.PPOConfig(total_steps=131_072, num_logs=8, eval_episodes=32)
+    result = _train(pg.make_train, cfg)
+    assert float(result.eval.returns.mean(1).min()) > 200.0, result.eval.returns.mean(1)
+
+
+def test_reinforce_learns_cartpole():
+    cfg = pg.ReinforceConfig(num_envs=32, total_steps=640_000, num_logs=8, eval_episodes=32)
+    result = _train(pg.make_train, cfg)
+    assert float(result.eval.returns.mean(1).min()) > 100.0, result.eval.returns.mean(1)
+
+
+def test_ppo_continuous_actions_learn():
+    cfg = pg.PPOConfig(env="cartpole-continuous", total_steps=131_072, num_logs=8, eval_episodes=32)
+    result = _train(pg.make_train, cfg, seeds=1)
+    assert float(result.eval.returns.mean()) > 100.0, result.eval.returns.mean()
+
+
+def test_zero_learning_rate_leaves_parameters_unchanged_and_hparams_vmap():
+    """Hyperparameters are arrays the run can be vmapped over; lr = 0 must leave the network as initialised."""
+    cfg = dqn.Config(total_steps=4_000, learning_starts=500, buffer_size=2_000, num_logs=4, eval_episodes=4)
+    loop, _ = dqn.make_loop(cfg)
+    hp = cfg.hparams()
+    batch = jax.tree.map(lambda x: jnp.stack([x, x]), hp).replace(learning_rate=jnp.array([0.0, 1e-3]))
+    train = jax.jit(jax.vmap(dqn.make_train(cfg)))
+    keys = jnp.stack([jax.random.key(0), jax.random.key(0)])
+    result = train(keys, batch)
+    init = jax.vmap(loop.init)(keys, batch)
+    for a, b in zip(jax.tree.leaves(result.state.params), jax.tree.leaves(init.params), strict=True):
+        np.testing.assert_array_equal(np.asarray(a[0]), np.asarray(b[0]))
+        assert not np.array_equal(np.asarray(a[1]), np.asarray(b[1]))
+
+
+@pytest.mark.parametrize("algo", ["dqn", "ppo"])
+def test_resume_from_checkpoint_is_bit_identical(algo, tmp_path):
+    if algo == "dqn":
+        cfg = dqn.Config(total_steps=6_000, learning_starts=500, buffer_size=2_000, num_logs=6)
+        loop, _ = dqn.make_loop(cfg)
+    else:
+        cfg = pg.PPOConfig(num_envs=8, num_steps=16, total_steps=6 * 8 * 16 * 2, num_logs=6)
+        loop, _ = pg.make_loop(cfg)
+    run = jax.jit(loop.run, static_argnums=(1, 2))
+    state0 = jax.jit(loop.init)(jax.random.key(3))
+    uncut, m_uncut = run(state0, 0, 6)
+    first, m1 = run(state0, 0, 2)
+    path = checkpoint.save(tmp_path / "ckpt", first)
+    with pytest.raises(FileExistsError):
+        checkpoint.save(path, first)  # never replaced without being asked
+    resumed, m2 = run(checkpoint.restore(path, state0), 2, 4)
+    for a, b in zip(jax.tree.leaves(uncut), jax.tree.leaves(resumed), strict=True):
+        if jnp.issubdtype(a.dtype, jax.dtypes.prng_key):
+            a, b = jax.random.key_data(a), jax.random.key_data(b)
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    for k in m_uncut:
+        np.testing.assert_array_equal(np.asarray(m_uncut[k]), np.concatenate([m1[k], m2[k]]))
+
+
+def test_dqn_stores_the_final_observation_not_the_reset_one():
+    """s' of a terminal transition is the fallen state (|theta| > 12 deg or |x| > 2.4), not a fresh reset."""
+    cfg = dqn.Config(total_steps=2_000, learning_starts=1_000, buffer_size=2_000, num_logs=1)
+    loop, _ = dqn.make_loop(cfg)
+    state, _ = jax.jit(lambda k: loop.run(loop.init(k), 0, 1))(jax.random.key(0))
+    data = jax.tree.map(np.asarray, state.buffer.data)
+    term = data["terminated"] > 0
+    assert term.sum() > 20
+    nxt = data["next_obs"][term]
+    assert np.all((np.abs(nxt[:, 2]) > 0.2094) | (np.abs(nxt[:, 0]) > 2.4))
+    # Non-terminal transitions follow the Euler step: x' = x + 0.02 * x_dot.
+    live = ~term
+    np.testing.assert_allclose(data["next_obs"][live, 0], data["obs"][live, 0] + 0.02 * data["obs"][live, 1],
+                               atol=1e-5)
+
+
+@pytest.mark.parametrize(
+    "make_cfg, message",
+    [
+        (lambda: dqn.Config(learning_rate=-1e-3), "learning_rate must be > 0"),
+        (lambda: dqn.Config(batch_size=100_000), "larger than the buffer"),
+        (lambda: dqn.Config(env="cartpole-continuous"), "discrete action space"),
+        (lambda: dqn.Config(gamma=1.5), "gamma must be in"),
+        (lambda: dqn.Config(loss="l1"), "loss must be"),
+        (lambda: pg.PPOConfig(num_envs=3, num_steps=5, num_minibatches=4), "num_minibatches"),
+        (lambda: pg.PPOConfig(total_steps=10), "less than one log interval"),
+        (lambda: pg.ReinforceConfig(env="nope"), "unknown environment"),
+    ],
+)
+def test_bad_config_is_refused_before_compiling(make_cfg, message):
+    with pytest.raises(ValueError, match=message):
+        make_cfg()
+
+
+def test_naive_controller_matches_the_seed():
+    env, params = jaxrl_ag.make("cartpole")
+    res = jax.jit(lambda k: evaluate(env, params, cartpole_naive, None, k, 1000))(jax.random.key(0))
+    # The seed reports 42.22 over 1000 episodes; the rule is the same, so only sampling noise differs
+    # (std of the mean ~ 9 / sqrt(1000) ~ 0.3).
+    assert abs(float(res.mean) - 42.22) < 1.5
+
+
+def test_evaluate_matches_a_python_rollout():
+    env, params = jaxrl_ag.make("cartpole")
+    res = jax.jit(lambda k: evaluate(env, params, cartpole_naive, None, k, 3))(jax.random.key(5))
+    k_reset, _ = jax.random.split(jax.random.key(5))
+    for i, k in enumerate(jax.random.split(k_reset, 3)):
+        obs, state = env.reset(k, params)
+        total, done = 0.0, False
+        while not done:
+            ts = env.step(jax.random.key(0), state, cartpole_naive(None, obs, None), params)
+            total += float(ts.reward)
+            obs, state, done = ts.obs, ts.state, bool(ts.done)
+        assert total == float(res.returns[i])
+
+
+def test_enumeration_mpc_balances_every_episode():
+    env, params = jaxrl_ag.make("cartpole")
+    ref = make_reference("cartpole", "mpc", env, params)
+    res = jax.jit(lambda k: evaluate(env, params, ref.act, ref.act_params, k, 8, use_state=True))(
+        jax.random.key(0))
+    np.testing.assert_array_equal(np.asarray(res.returns), 500.0)
+
+
+def test_mppi_keeps_the_continuous_pole_up():
+    env, params = jaxrl_ag.make("cartpole-continuous", max_steps=200)
+    planner = MPPI(env, horizon=20, num_samples=128, iterations=2, cost=cartpole_cost(), temperature=10.0)
+    res = jax.jit(lambda k: evaluate(env, params, planner.policy(), params, k, 4, use_state=True))(
+        jax.random.key(0))
+    assert float(res.returns.min()) >= 150.0, res.returns  # random actions last ~22 steps
+
+
+def test_reference_registry_errors():
+    env, params = jaxrl_ag.make("cartpole")
+    with pytest.raises(ValueError, match="valid: mpc, naive"):
+        make_reference("cartpole", "lqr", env, params)

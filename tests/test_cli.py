@@ -1,0 +1,101 @@
+"""The `jaxrl-ag` command: one-line errors with exit status 2, run directories, JSON output."""
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+from jaxrl_ag.cli import main
+
+REQUIRED = {"env", "algo", "eval_return_mean", "eval_return_std", "eval_episodes", "env_steps", "wall_s"}
+
+
+def _cli(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "jaxrl_ag.cli", *args], capture_output=True, text=True, timeout=300)
+
+
+@pytest.mark.parametrize(
+    "argv, needle",
+    [
+        (["train", "nope", "dqn"], "unknown environment 'nope'"),
+        (["train", "cartpole", "sac"], "unknown algorithm 'sac'"),
+        (["train", "cartpole", "dqn", "--bogus"], "unrecognized arguments: --bogus"),
+        (["train", "cartpole", "dqn", "--seeds", "zero"], "expected a positive integer"),
+        (["train", "cartpole", "dqn", "--set", "learning_rate=-1"], "learning_rate must be > 0"),
+        (["train", "cartpole", "dqn", "--set", "gamma=abc"], "bad value for gamma"),
+        (["train", "cartpole-continuous", "dqn"], "discrete action space"),
+        (["bench", "nope"], "unknown environment 'nope'"),
+        (["baseline", "cartpole", "lqr"], "unknown reference 'lqr'"),
+        (["frobnicate"], "invalid choice"),
+    ],
+)
+def test_bad_input_prints_one_line_and_exits_2(argv, needle, capsys):
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert needle in err
+    assert len(err.splitlines()) == 1, err
+    assert "Traceback" not in err
+
+
+def test_bad_input_through_the_installed_entry_point():
+    proc = _cli("train", "nope", "dqn")
+    assert proc.returncode == 2
+    assert proc.stderr.strip().count("\n") == 0 and "Traceback" not in proc.stderr
+
+
+def test_envs_lists_the_registry(capsys):
+    assert main(["envs", "--json"]) == 0
+    names = {e["name"] for e in json.loads(capsys.readouterr().out.strip().splitlines()[-1])["envs"]}
+    assert {"cartpole", "cartpole-continuous"} <= names
+
+
+def test_train_eval_and_run_directory(tmp_path, capsys):
+    out = str(tmp_path / "run")
+    argv = ["train", "cartpole", "ppo", "--total-steps", "20480", "--set", "num_logs=5", "--seeds", "2",
+            "--out", out, "--json"]
+    assert main(argv) == 0
+    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert REQUIRED <= set(summary)
+    assert summary["env_steps"] == 20480 and summary["seeds"] == 2
+    assert len(summary["eval_return_mean_per_seed"]) == 2
+    for name in ("config.json", "metrics.csv", "curve.png", "result.json", "checkpoint"):
+        assert os.path.exists(os.path.join(out, name)), name
+    with open(os.path.join(out, "metrics.csv")) as f:
+        rows = f.read().strip().splitlines()
+    assert rows[0].startswith("env_steps,seed,") and len(rows) == 1 + 5 * 2
+
+    # A run directory is never replaced without being asked.
+    assert main(argv) == 2
+    assert "exists" in capsys.readouterr().err
+
+    assert main(["eval", out, "--episodes", "20", "--json"]) == 0
+    ev = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert REQUIRED <= set(ev) and ev["eval_episodes"] == 40
+    # Evaluating the restored policy reproduces the final policy's quality.
+    assert abs(ev["eval_return_mean"] - summary["eval_return_mean"]) < 0.35 * summary["eval_return_mean"] + 20
+
+
+def test_baseline_naive(capsys):
+    assert main(["baseline", "cartpole", "naive", "--episodes", "200", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert REQUIRED <= set(out) and out["eval_episodes"] == 200
+    assert 38 < out["eval_return_mean"] < 47
+
+
+def test_resume_continues_a_checkpointed_run(tmp_path):
+    """A job stopped after a checkpoint and resumed ends exactly where the uncut run ends."""
+    from jaxrl_ag import runs
+
+    cfg = runs.build_config("dqn", "cartpole", {"total_steps": 6000, "learning_starts": 500, "buffer_size": 2000,
+                                                "num_logs": 6, "eval_episodes": 8})
+    quiet = lambda *a: None  # noqa: E731
+    uncut = runs.train("dqn", cfg, seeds=2, out=str(tmp_path / "uncut"), log=quiet)
+    cut = str(tmp_path / "cut")
+    stopped = runs.train("dqn", cfg, seeds=2, out=cut, checkpoint_every=3, stop_after=3, log=quiet)
+    assert stopped["stopped_at"] == 3 and not os.path.exists(os.path.join(cut, "result.json"))
+    resumed = runs.train("dqn", cfg, seeds=2, out=cut, checkpoint_every=3, resume=True, log=quiet)
+    assert resumed["eval_return_mean_per_seed"] == uncut["eval_return_mean_per_seed"]
+    with open(os.path.join(cut, "metrics.csv")) as a, open(os.path.join(tmp_path / "uncut", "metrics.csv")) as b:
+        assert a.read() == b.read()
