@@ -1,0 +1,192 @@
+"""Training speed and reliability: 16 seeds per configuration in one `jit(vmap(train))`, against rejax.
+
+For each algorithm configuration it measures, on the current device:
+- compile_s: `jax.jit(jax.vmap(train)).lower(keys).compile()`;
+- run_s: one call of the compiled function (training + the final 128-episode greedy evaluation built into
+  `train`), ended by `block_until_ready`;
+- the final return of every seed: the mean of its 128 built-in evaluation episodes, and separately (timed on
+  its own, not counted in run_s) of `--eval-episodes` fresh greedy episodes;
+- time to target: for each seed, compile_s + run_s * (first log interval whose mean training-episode return
+  is >= the target) / num_logs, the run's time being spread evenly over its intervals (median over seeds;
+  seeds that never reach it are counted as not reaching it).
+
+Peers (`--peers rejax`): rejax 0.1.3's PPO and DQN with its published CartPole-v1 configs
+(`configs/gymnax/cartpole.yaml` in keraJLi/rejax), trained the same way (16 seeds, one jit(vmap(train))), on
+gymnax 0.0.9's CartPole-v1; its final return is the mean of the 128 episodes of its last evaluation.
+
+    python benchmarks/training.py --tag h100            # ours (dqn, ppo, pg) + rejax, 16 seeds each
+    python benchmarks/training.py --variants sweep      # also the alternative configurations below
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import subprocess
+import sys
+import time
+
+import jax
+import numpy as np
+
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
+
+from jaxrl_ag.algos import dqn, pg  # noqa: E402
+from jaxrl_ag.algos.common.evaluate import evaluate  # noqa: E402
+from jaxrl_ag.core.registry import make  # noqa: E402
+
+TARGET = 475.0  # Gymnasium's reward_threshold for CartPole-v1
+
+# name -> (algo, config). "default" variants are the library defaults.
+DEFAULTS = {
+    "dqn": ("dqn", dqn.Config()),
+    "ppo": ("ppo", pg.PPOConfig()),
+    "pg": ("pg", pg.ReinforceConfig()),
+}
+SWEEP = {
+    "dqn-rejax-lr": ("dqn", dqn.Config(lr_anneal=False, learning_rate=1e-3)),  # rejax's config exactly
+    "ppo-64x32": ("ppo", pg.PPOConfig(num_envs=64, num_steps=32)),
+    "ppo-256k": ("ppo", pg.PPOConfig(total_steps=256_000)),
+}
+
+
+def run_ours(name: str, algo: str, cfg, seeds: int, eval_episodes: int) -> dict:
+    make_train = dqn.make_train if algo == "dqn" else pg.make_train
+    make_act = dqn.make_act if algo == "dqn" else pg.make_act
+    keys = jax.random.split(jax.random.key(0), seeds)
+    fn = jax.jit(jax.vmap(make_train(cfg)))
+    t = time.perf_counter()
+    compiled = fn.lower(keys).compile()
+    compile_s = time.perf_counter() - t
+    t = time.perf_counter()
+    result = jax.block_until_ready(compiled(keys))
+    run_s = time.perf_counter() - t
+    final = np.asarray(result.eval.returns).mean(axis=1)
+
+    env, env_params = make(cfg.env, **cfg.env_params)
+    act = make_act(cfg)
+    ev = jax.jit(jax.vmap(lambda p, k: evaluate(env, env_params, act, p, k, eval_episodes)))
+    t = time.perf_counter()
+    returns = np.asarray(jax.block_until_ready(ev(result.state.params, jax.random.split(jax.random.key(1), seeds)
+                                                  ).returns))
+    eval_s = time.perf_counter() - t
+
+    curve = np.asarray(result.metrics["episode_return"])  # (seeds, num_logs)
+    reached = np.where(np.nan_to_num(curve) >= TARGET, 1, 0)
+    first = np.where(reached.any(1), reached.argmax(1), -1)
+    ttt = [compile_s + run_s * (i + 1) / curve.shape[1] if i >= 0 else None for i in first]
+    ok = [x for x in ttt if x is not None]
+    return {
+        "impl": "jaxrl_ag", "variant": name, "algo": algo, "seeds": seeds, "env_steps": cfg.env_steps,
+        "compile_s": round(compile_s, 2), "run_s": round(run_s, 2), "total_s": round(compile_s + run_s, 2),
+        "final_mean": round(float(final.mean()), 1), "final_per_seed": [round(float(x), 1) for x in final],
+        "seeds_ge_475": int((final >= TARGET).sum()),
+        f"eval{eval_episodes}_mean": round(float(returns.mean()), 1),
+        f"eval{eval_episodes}_seeds_ge_475": int((returns.mean(1) >= TARGET).sum()),
+        f"eval{eval_episodes}_s": round(eval_s, 2),
+        "time_to_475_median_s": round(float(np.median(ok)), 2) if len(ok) * 2 > seeds else None,
+        "seeds_reaching_475_in_training": len(ok),
+        "config": {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(cfg).items()},
+    }
+
+
+REJAX_CONFIGS = {
+    # configs/gymnax/cartpole.yaml in keraJLi/rejax, verbatim.
+    "ppo": dict(env="CartPole-v1", agent_kwargs={"activation": "tanh"}, num_envs=5, num_steps=100, num_epochs=5,
+                num_minibatches=5, learning_rate=0.00075, max_grad_norm=0.5, total_timesteps=100_000,
+                eval_freq=1000, gamma=0.99, gae_lambda=0.95, clip_eps=0.2, ent_coef=0.01, vf_coef=0.5),
+    "dqn": dict(env="CartPole-v1", agent="DuelingQNetwork", agent_kwargs={"activation": "swish"}, num_envs=10,
+                buffer_size=50_000, fill_buffer=5_000, batch_size=100, max_grad_norm=10, learning_rate=0.001,
+                num_epochs=5, total_timesteps=100_000, eval_freq=2_500, polyak=0.98, eps_start=1, eps_end=0.05,
+                exploration_fraction=0.5, gamma=0.99, ddqn=True, normalize_observations=False),
+}
+
+
+def run_rejax(algo: str, seeds: int) -> dict:
+    import rejax
+
+    cls = {"ppo": rejax.PPO, "dqn": rejax.DQN}[algo]
+    agent = cls.create(**{k: (dict(v) if isinstance(v, dict) else v) for k, v in REJAX_CONFIGS[algo].items()})
+    keys = jax.random.split(jax.random.PRNGKey(0), seeds)
+    fn = jax.jit(jax.vmap(agent.train))
+    t = time.perf_counter()
+    compiled = fn.lower(keys).compile()
+    compile_s = time.perf_counter() - t
+    t = time.perf_counter()
+    _, (lengths, returns) = jax.block_until_ready(compiled(keys))
+    run_s = time.perf_counter() - t
+    final = np.asarray(returns)[:, -1].mean(-1)  # last evaluation, 128 episodes per seed
+    return {"impl": "rejax-0.1.3", "variant": "published", "algo": algo, "seeds": seeds,
+            "env_steps": REJAX_CONFIGS[algo]["total_timesteps"], "compile_s": round(compile_s, 2),
+            "run_s": round(run_s, 2), "total_s": round(compile_s + run_s, 2),
+            "final_mean": round(float(final.mean()), 1), "final_per_seed": [round(float(x), 1) for x in final],
+            "seeds_ge_475": int((final >= TARGET).sum())}
+
+
+def _measure(name: str, args, runs=None) -> dict:
+    if name.startswith("rejax-"):
+        try:
+            return run_rejax(name.removeprefix("rejax-"), args.seeds)
+        except Exception as e:  # the peer is optional: record why it did not run
+            return {"impl": "rejax-0.1.3", "algo": name, "error": f"{type(e).__name__}: {e}"}
+    algo, cfg = (runs or {**DEFAULTS, **SWEEP})[name]
+    return run_ours(name, algo, cfg, args.seeds, args.eval_episodes)
+
+
+def _run_one(name: str, args) -> int:
+    print(json.dumps(_measure(name, args)), flush=True)
+    return 0
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--algos", default="dqn,ppo,pg")
+    p.add_argument("--variants", choices=["default", "sweep"], default="default")
+    p.add_argument("--seeds", type=int, default=16)
+    p.add_argument("--eval-episodes", type=int, default=1000)
+    p.add_argument("--peers", default="rejax", help="'rejax' or 'none'")
+    p.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results"))
+    p.add_argument("--tag", default=None)
+    p.add_argument("--overwrite", action="store_true")
+    p.add_argument("--isolate", action="store_true",
+                   help="measure every configuration in a fresh process (compile times then all start cold)")
+    p.add_argument("--only", default=None, help=argparse.SUPPRESS)  # one configuration, one JSON line
+    args = p.parse_args(argv)
+    if args.only:
+        return _run_one(args.only, args)
+    algos = [a for a in args.algos.split(",") if a]
+    tag = args.tag or jax.devices()[0].device_kind.replace(" ", "_")
+    path = os.path.join(args.out, f"training_{tag}.json")
+    if os.path.exists(path) and not args.overwrite:
+        p.error(f"{path} exists; pass --overwrite or another --tag")
+
+    runs = {k: v for k, v in DEFAULTS.items() if v[0] in algos}
+    if args.variants == "sweep":
+        runs.update({k: v for k, v in SWEEP.items() if v[0] in algos})
+    names = list(runs) + ([f"rejax-{a}" for a in ("ppo", "dqn") if a in algos] if args.peers == "rejax" else [])
+    rows = []
+    device = jax.devices()[0].device_kind
+    print(f"# {device}, jax {jax.__version__}, {args.seeds} seeds per configuration"
+          f"{', each in a fresh process' if args.isolate else ''}", flush=True)
+    for name in names:
+        if args.isolate:
+            cmd = [sys.executable, __file__, "--only", name, "--seeds", str(args.seeds),
+                   "--eval-episodes", str(args.eval_episodes)]
+            proc = subprocess.run(cmd, capture_output=True, text=True)
+            lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("{")]
+            row = json.loads(lines[-1]) if lines else {"variant": name, "error": proc.stderr[-500:]}
+        else:
+            row = _measure(name, args, runs)
+        rows.append(row)
+        print(json.dumps({k: v for k, v in row.items() if k != "config"}), flush=True)
+    os.makedirs(args.out, exist_ok=True)
+    with open(path, "w") as f:
+        json.dump({"device": device, "jax": jax.__version__, "seeds": args.seeds, "rows": rows}, f, indent=1)
+    print(f"wrote {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
