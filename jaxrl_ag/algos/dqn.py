@@ -27,8 +27,7 @@ from flax import struct
 
 from jaxrl_ag.algos.common import config as C
 from jaxrl_ag.algos.common import replay
-from jaxrl_ag.algos.common.evaluate import evaluate
-from jaxrl_ag.algos.common.loop import Loop, Result
+from jaxrl_ag.algos.common.loop import Loop, episode_metrics, make_finish, make_train_fn
 from jaxrl_ag.algos.common.networks import QNetwork
 from jaxrl_ag.core.wrappers import AutoReset, EpisodeStats
 
@@ -227,11 +226,8 @@ def make_loop(cfg: Config) -> tuple[Loop, Any]:
             return state, jnp.zeros(()), jnp.zeros(())
 
         state, loss, q_mean = jax.lax.cond(it >= start_iter, learn, wait, state)
-        done = ts.info["episode_done"]
         metrics = {
-            "episode_return_sum": jnp.sum(jnp.where(done, ts.info["episode_return"], 0.0)),
-            "episode_length_sum": jnp.sum(jnp.where(done, ts.info["episode_length"], 0)).astype(jnp.float32),
-            "episodes": jnp.sum(done).astype(jnp.int32),
+            **episode_metrics(ts.info),
             "loss": loss,
             "q_mean": q_mean,
             "epsilon": eps,
@@ -241,22 +237,10 @@ def make_loop(cfg: Config) -> tuple[Loop, Any]:
     act = make_act(cfg)
     loop = Loop(init, iteration, cfg.num_logs, cfg.iters_per_log, cfg.progress, "dqn")
 
-    def finish(state: TrainState, metrics: dict[str, jax.Array]) -> Result:
-        k_eval = jax.random.fold_in(state.key, 0xE7A1)
-        result = evaluate(base_env, env_params, act, state.params, k_eval, cfg.eval_episodes)
-        steps = (jnp.arange(1, cfg.num_logs + 1) * cfg.iters_per_log * n).astype(jnp.int32)
-        return Result(state, {**metrics, "env_steps": steps[-metrics["episodes"].shape[0]:]}, result)
-
+    finish = make_finish(base_env, env_params, act, cfg.eval_episodes, cfg.iters_per_log * n, cfg.num_logs)
     return loop, finish
 
 
 def make_train(cfg: Config):
     """`train(key, hparams=None) -> Result`: a whole run, pure and jittable; vmap it over keys (and hparams)."""
-    loop, finish = make_loop(cfg)
-
-    def train(key: jax.Array, hp: HParams | None = None) -> Result:
-        state = loop.init(key, hp)
-        state, metrics = loop.run(state, 0, loop.num_logs)
-        return finish(state, metrics)
-
-    return train
+    return make_train_fn(*make_loop(cfg))

@@ -26,8 +26,7 @@ import optax
 from flax import struct
 
 from jaxrl_ag.algos.common import config as C
-from jaxrl_ag.algos.common.evaluate import evaluate
-from jaxrl_ag.algos.common.loop import Loop, Result
+from jaxrl_ag.algos.common.loop import Loop, episode_metrics, make_finish, make_train_fn
 from jaxrl_ag.algos.common.networks import (
     CategoricalActor,
     GaussianActor,
@@ -353,11 +352,8 @@ def make_loop(cfg: _Common) -> tuple[Loop, Any]:
     def iteration(state: TrainState, it: jax.Array):
         state, traj = rollout(state)
         state, losses = (reinforce_update if reinforce else ppo_update)(state, traj)
-        done = traj["episode_done"]
         metrics = {
-            "episode_return_sum": jnp.sum(jnp.where(done, traj["episode_return"], 0.0)),
-            "episode_length_sum": jnp.sum(jnp.where(done, traj["episode_length"], 0)).astype(jnp.float32),
-            "episodes": jnp.sum(done).astype(jnp.int32),
+            **episode_metrics(traj),
             **losses,
         }
         return state, metrics
@@ -365,22 +361,10 @@ def make_loop(cfg: _Common) -> tuple[Loop, Any]:
     act = make_act(cfg)
     loop = Loop(init, iteration, cfg.num_logs, cfg.updates_per_log, cfg.progress, "reinforce" if reinforce else "ppo")
 
-    def finish(state: TrainState, metrics: dict[str, jax.Array]) -> Result:
-        k_eval = jax.random.fold_in(state.key, 0xE7A1)
-        result = evaluate(base_env, env_params, act, state.params, k_eval, cfg.eval_episodes)
-        steps = (jnp.arange(1, cfg.num_logs + 1) * cfg.updates_per_log * n * T).astype(jnp.int32)
-        return Result(state, {**metrics, "env_steps": steps[-metrics["episodes"].shape[0]:]}, result)
-
+    finish = make_finish(base_env, env_params, act, cfg.eval_episodes, cfg.updates_per_log * n * T, cfg.num_logs)
     return loop, finish
 
 
 def make_train(cfg: _Common):
     """`train(key, hparams=None) -> Result`: a whole run, pure and jittable; vmap it over keys (and hparams)."""
-    loop, finish = make_loop(cfg)
-
-    def train(key: jax.Array, hp: HParams | None = None) -> Result:
-        state = loop.init(key, hp)
-        state, metrics = loop.run(state, 0, loop.num_logs)
-        return finish(state, metrics)
-
-    return train
+    return make_train_fn(*make_loop(cfg))

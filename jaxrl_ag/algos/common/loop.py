@@ -20,7 +20,8 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from jaxrl_ag.algos.common.evaluate import EvalResult
+from jaxrl_ag.algos.common.evaluate import ActFn, EvalResult, evaluate
+from jaxrl_ag.core.env import Env
 
 
 @struct.dataclass
@@ -95,3 +96,38 @@ class Loop:
             return state, metrics
 
         return jax.lax.scan(interval, state, start + jnp.arange(n, dtype=jnp.int32))
+
+
+def episode_metrics(info: dict[str, jax.Array]) -> dict[str, jax.Array]:
+    """Sums over the episodes that `EpisodeStats` reports as ended in `info` (any batch shape)."""
+    done = info["episode_done"]
+    return {
+        "episode_return_sum": jnp.sum(jnp.where(done, info["episode_return"], 0.0)),
+        "episode_length_sum": jnp.sum(jnp.where(done, info["episode_length"], 0)).astype(jnp.float32),
+        "episodes": jnp.sum(done).astype(jnp.int32),
+    }
+
+
+def make_finish(env: Env, env_params: Any, act: ActFn, eval_episodes: int, env_steps_per_log: int,
+                num_logs: int) -> Callable[[Any, dict[str, jax.Array]], Result]:
+    """`finish(state, metrics) -> Result`: the final greedy evaluation of `state.params` and the env-step
+    axis of the metrics. `state` needs `params` and `key`."""
+
+    def finish(state: Any, metrics: dict[str, jax.Array]) -> Result:
+        k_eval = jax.random.fold_in(state.key, 0xE7A1)
+        result = evaluate(env, env_params, act, state.params, k_eval, eval_episodes)
+        steps = (jnp.arange(1, num_logs + 1) * env_steps_per_log).astype(jnp.int32)
+        return Result(state, {**metrics, "env_steps": steps[-metrics["episodes"].shape[0]:]}, result)
+
+    return finish
+
+
+def make_train_fn(loop: Loop, finish: Callable[[Any, dict[str, jax.Array]], Result]):
+    """`train(key, hparams=None) -> Result`: a whole run, pure and jittable; vmap it over keys (and hparams)."""
+
+    def train(key: jax.Array, hp: Any = None) -> Result:
+        state = loop.init(key, hp)
+        state, metrics = loop.run(state, 0, loop.num_logs)
+        return finish(state, metrics)
+
+    return train
