@@ -376,7 +376,9 @@ def test_vector_same_step_and_disabled_modes():
     # for its own SyncVectorEnv as well.)
     v_reset = jax.jit(jax.vmap(env.reset, in_axes=(0, None)))
     v_step = jax.jit(jax.vmap(env.step, in_axes=(0, 0, 0, None)))
-    reset_keys = jax.vmap(lambda k: jax.random.fold_in(k, 0x5EED))
+    # AutoReset's rule: the step key itself where the dynamics ignore it (cartpole), else fold_in.
+    assert env.deterministic_step
+    reset_keys = lambda keys: keys  # noqa: E731
     obs, _ = vec.reset(seed=2)
     key = jax.random.key(2)
     key, sub = jax.random.split(key)
@@ -522,13 +524,23 @@ def test_gymnax_adapter_matches_gymnax_cartpole():
 
     from jaxrl_ag.core.adapters import to_gymnax
     from jaxrl_ag.core.adapters.gymnax_adapter import GymnaxState
-    from jaxrl_ag.core.wrappers import TimeLimitState
-    from jaxrl_ag.envs.cartpole import CartPoleState
+    from jaxrl_ag.core.wrappers import TimeLimit, TimeLimitState
+    from jaxrl_ag.envs.cartpole import CartPole, CartPoleState
+
+    class GymnaxResetCartPole(CartPole):
+        """Our cartpole with gymnax's reset draw (ours takes its 4 uniforms from 2 hashes instead of 4), so
+        that the comparison below can be exact through resets too."""
+
+        def reset_env(self, key, params):
+            s = jax.random.uniform(key, (4,), minval=-0.05, maxval=0.05)
+            state = CartPoleState(s[0], s[1], s[2], s[3], jnp.zeros((), bool))
+            return state.obs, state
 
     limit = 40
     ref, ref_params = gymnax.make("CartPole-v1")
     ref_params = ref_params.replace(max_steps_in_episode=limit)
-    env, params = jaxrl_ag.make("cartpole", max_steps=limit)
+    _, params = jaxrl_ag.make("cartpole", max_steps=limit)
+    env = TimeLimit(GymnaxResetCartPole())
     gx = to_gymnax(env, params, legacy_done=True)
     gp = gx.default_params
     false = jnp.zeros((), bool)
