@@ -33,7 +33,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
-from jaxrl_ag.algos import dqn, pg  # noqa: E402
+from jaxrl_ag.algos import dqn, get, pg  # noqa: E402
 from jaxrl_ag.algos.common.evaluate import evaluate  # noqa: E402
 from jaxrl_ag.core.registry import make  # noqa: E402
 
@@ -53,8 +53,8 @@ SWEEP = {
 
 
 def run_ours(name: str, algo: str, cfg, seeds: int, eval_episodes: int) -> dict:
-    make_train = dqn.make_train if algo == "dqn" else pg.make_train
-    make_act = dqn.make_act if algo == "dqn" else pg.make_act
+    spec = get(algo)
+    make_train, make_act = spec.make_train, spec.make_act
     keys = jax.random.split(jax.random.key(0), seeds)
     fn = jax.jit(jax.vmap(make_train(cfg)))
     t = time.perf_counter()
