@@ -1,0 +1,162 @@
+"""A 2-D scanning LiDAR against vertical stalk cylinders and the soil plane, exact in float32.
+
+Beams (thesis `seeds/004_*` sec. 3.3): 1081 beams from -3pi/4 to +3pi/4 in steps of pi/720 in the sensor's
+plane, ranges clipped at 6 m. The sensor frame is the robot's body frame, so when the chassis pitches or
+rolls the beams tilt and can hit the ground (modelled as the mean soil plane z = 0; see `scan`).
+
+Method: each beam is intersected exactly with every stalk of a window of nearby stalks (rows are sorted
+by x: `searchsorted` + `dynamic_slice` of `window` stalks per row around the sensor), as the analytic
+ray-circle test of a vertical cylinder, plus the z range [0, h] of the stalk. Everything is elementwise
+(no matmul: on an H100 a float32 matmul is TF32 by default, which broke a 1 cm tangency test, croprow.md).
+
+Float32 accuracy: the hit test |rel x d| <= |d_xy| r is ill-conditioned near tangency, where the float32
+cross product's rounding (~1e-6 m at 6 m) would flip hit/miss for grazing beams. The cross product is
+therefore computed error-compensated: the sensor-to-stalk offset as an exact two-term sum (Knuth's TwoSum)
+and each product exactly from 12-bit halves (Dekker's split, done by masking mantissa bits, so FMA
+contraction cannot break it). The result is accurate to ~1e-9 m, and grazing beams agree with MuJoCo's
+float64 `mj_ray` (tests/test_croprow.py).
+
+Two kernels give identical ranges where both apply:
+- `"dense"`: beams x candidates (1081 x 4*window tests per scan), branch-free, GPU-friendly.
+- `"sparse"`: per stalk, only the `sparse_width` beams around its bearing (a stalk at distance d and radius
+  r spans asin(r/d) rad, a few beams), combined with a scatter-min: ~1081*4*window/`sparse_width` times
+  fewer tests. Exact while every stalk is farther than r_max / sin(sparse_width/2 * pi/720) from the sensor
+  (0.13 m for 2 x 32 beams and 1.8 cm stalks: closer than that the chassis already touches the stalk).
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxrl_ag.envs.croprow.field import N_ROWS, Field
+
+N_BEAMS = 1081
+ANGLE_MIN = -3 * math.pi / 4
+ANGLE_STEP = math.pi / 720
+RANGE_MAX = 6.0
+
+
+def beam_angles(n_beams: int = N_BEAMS) -> np.ndarray:
+    """Beam angles (rad) in the sensor frame, float32, (n_beams,)."""
+    return (ANGLE_MIN + ANGLE_STEP * np.arange(n_beams)).astype(np.float32)
+
+
+def rotation(yaw: jax.Array, pitch: jax.Array, roll: jax.Array) -> jax.Array:
+    """Body-to-world rotation R = Rz(yaw) Ry(pitch) Rx(roll), (3, 3), built elementwise."""
+    cy, sy, cp, sp, cr, sr = jnp.cos(yaw), jnp.sin(yaw), jnp.cos(pitch), jnp.sin(pitch), jnp.cos(roll), jnp.sin(roll)
+    return jnp.stack([
+        jnp.stack([cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr]),
+        jnp.stack([sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr]),
+        jnp.stack([-sp, cp * sr, cp * cr]),
+    ])
+
+
+def beam_rays(base: jax.Array, rot: jax.Array, mount: jax.Array, angles: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """World origin (3,) and directions (R, 3) of the beams for a body at `base` (3,) with rotation `rot`,
+    the sensor at `mount` (3,) in the body frame. Elementwise products (no matmul)."""
+    origin = base + jnp.sum(rot * mount[None, :], -1)
+    ca, sa = jnp.cos(angles), jnp.sin(angles)
+    dirs = rot[None, :, 0] * ca[:, None] + rot[None, :, 1] * sa[:, None]
+    return origin, dirs
+
+
+def _split(a: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """a = hi + lo exactly, hi and lo with <= 12 significant bits (mantissa masking)."""
+    hi = jax.lax.bitcast_convert_type(
+        jax.lax.bitcast_convert_type(a, jnp.uint32) & jnp.uint32(0xFFFFF000), jnp.float32)
+    return hi, a - hi
+
+
+def _two_diff(a: jax.Array, b: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """a - b = s + e exactly (Knuth's TwoSum)."""
+    s = a - b
+    bb = s - a
+    e = (a - (s - bb)) + (-b - bb)
+    return s, e
+
+
+def _cross(rx, rxe, ry, rye, dx, dy):
+    """rel x d = (rx + rxe) * dy - (ry + rye) * dx, compensated (see module docstring)."""
+    rxh, rxl = _split(rx)
+    ryh, ryl = _split(ry)
+    dxh, dxl = _split(dx)
+    dyh, dyl = _split(dy)
+    a = rxh * dyh - ryh * dxh
+    b = (rxh * dyl + rxl * dyh) - (ryh * dxl + ryl * dxh)
+    c = (rxl * dyl - ryl * dxl) + (rxe * dy - rye * dx)
+    return a + (b + c)
+
+
+def _hit_t(rx, rxe, ry, rye, cr, ch, ox_z, dx, dy, dz):
+    """Ray parameter of the entry into a vertical cylinder (radius cr, z in [0, ch]) or +inf (broadcasts)."""
+    cross = _cross(rx, rxe, ry, rye, dx, dy)
+    a = dx * dx + dy * dy
+    sa = jnp.sqrt(a)
+    ac = jnp.abs(cross)
+    q = (sa * cr - ac) * (sa * cr + ac)  # = a r^2 - cross^2 = discriminant, well conditioned
+    b = rx * dx + ry * dy
+    t = (b - jnp.sqrt(jnp.maximum(q, 0.0))) / jnp.maximum(a, 1e-30)
+    z = ox_z + t * dz
+    ok = (q >= 0) & (t > 0) & (z >= 0) & (z <= ch) & (a > 0)
+    return jnp.where(ok, t, jnp.inf)
+
+
+def window(f: Field, x0: jax.Array, size: int, reach: float) -> tuple[jax.Array, ...]:
+    """The `size` stalks per row from the first with x >= x0 - reach: (cx, cy, r, h, valid), each (4*size,)."""
+    def one(row_x, row_y, row_r, row_h, row_v):
+        i0 = jnp.searchsorted(row_x, x0 - reach).astype(jnp.int32)
+        i0 = jnp.clip(i0, 0, row_x.shape[0] - size)
+        return tuple(jax.lax.dynamic_slice(a, (i0,), (size,)) for a in (row_x, row_y, row_r, row_h, row_v))
+    cols = jax.vmap(one)(f.x, f.y, f.r, f.h, f.valid)
+    return tuple(c.reshape(N_ROWS * size) for c in cols)
+
+
+def cast(origin: jax.Array, dirs: jax.Array, cand: tuple[jax.Array, ...], rmax: float = RANGE_MAX,
+         mode: str = "dense", sparse_width: int = 64, angles: jax.Array | None = None,
+         rot: jax.Array | None = None) -> jax.Array:
+    """Exact ranges (m) of rays from `origin` (3,) along `dirs` (R, 3) (units of |dir|) against candidate
+    stalks `cand` = (cx, cy, r, h, valid) and the soil plane z = 0; misses and hits beyond `rmax` give
+    `rmax`. Returns (R,) float32. `mode="sparse"` needs the beam `angles` (R,) and body rotation `rot`."""
+    cx, cy, cr, ch, cv = cand
+    ox, oy, oz = origin[0], origin[1], origin[2]
+    rx, rxe = _two_diff(cx, ox)
+    ry, rye = _two_diff(cy, oy)
+    far = (jnp.abs(rx) > rmax + cr + 0.01) | ~cv
+    dx, dy, dz = dirs[:, 0], dirs[:, 1], dirs[:, 2]
+    t_ground = jnp.where((dz < 0) & (oz > 0), -oz / jnp.where(dz < 0, dz, -1.0), jnp.inf)
+    if mode == "dense":
+        t = _hit_t(rx[None], rxe[None], ry[None], rye[None], cr[None], ch[None], oz,
+                   dx[:, None], dy[:, None], dz[:, None])
+        t = jnp.where(far[None], jnp.inf, t).min(1)
+    elif mode == "sparse":
+        n = dirs.shape[0]
+        # bearing of each stalk in the body frame -> nearest beam index
+        bx = rot[0, 0] * (rx + rxe) + rot[1, 0] * (ry + rye)
+        by = rot[0, 1] * (rx + rxe) + rot[1, 1] * (ry + rye)
+        k0 = jnp.round((jnp.arctan2(by, bx) - ANGLE_MIN) / ANGLE_STEP).astype(jnp.int32)
+        k = k0[:, None] + jnp.arange(-(sparse_width // 2), sparse_width - sparse_width // 2)[None, :]
+        inb = (k >= 0) & (k < n)
+        kc = jnp.clip(k, 0, n - 1)
+        ts = _hit_t(rx[:, None], rxe[:, None], ry[:, None], rye[:, None], cr[:, None], ch[:, None], oz,
+                    dx[kc], dy[kc], dz[kc])
+        ts = jnp.where(inb & ~far[:, None], ts, jnp.inf)
+        t = jnp.full((n,), jnp.inf, jnp.float32).at[kc.reshape(-1)].min(ts.reshape(-1))
+    else:
+        raise ValueError(f"unknown lidar mode {mode!r}; valid: dense, sparse")
+    t = jnp.minimum(t, t_ground)
+    return jnp.where(t < rmax, t, rmax).astype(jnp.float32)
+
+
+def add_noise(key: jax.Array, ranges: jax.Array, sigma: jax.Array, dropout: jax.Array,
+              rmax: float = RANGE_MAX) -> jax.Array:
+    """Gaussian range noise N(0, sigma^2) (m) on returns, and dropout (probability) to `rmax`; clipped."""
+    k1, k2 = jax.random.split(key)
+    hit = ranges < rmax
+    noisy = ranges + sigma * jax.random.normal(k1, ranges.shape, jnp.float32)
+    drop = jax.random.uniform(k2, ranges.shape) < dropout
+    out = jnp.where(hit & ~drop, noisy, rmax)
+    return jnp.clip(out, 0.0, rmax)

@@ -1,0 +1,107 @@
+"""MJCF text of the TerraSentia-like robot and of a whole field scene (stalks as cylinders or capsules).
+
+Robot (Unmanned Systems Technology magazine, issue 024, "In operation: EarthSense TerraSentia", p. 76:
+about 0.33 m wide, 0.52 m long, 0.33 m high, 13.6 kg, four wheels, skid-steer). Our choices where the
+source is silent: wheel radius 0.095 m, wheelbase 0.32 m, track 0.28 m (wheel centres), wheel mass 0.5 kg
+each (chassis 11.6 kg, so 13.6 kg in all), chassis box 0.52 x 0.33 x 0.22 m from 0.08 to 0.30 m above the
+ground, LiDAR 0.22 m ahead of the centre and 0.25 m above the ground. Wheels are spheres (MJX collides
+sphere-plane; cylinder-hfield is unsupported, croprow.md sec. 3) on hinge joints driven by velocity
+actuators. The body frame origin is at axle height, centred between the wheels.
+
+No string here depends on mujoco; only `scene_model` imports it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from jaxrl_ag.envs.croprow.field import Field
+
+WHEEL_RADIUS = 0.095  # m (ours)
+WHEELBASE = 0.32  # m (ours)
+TRACK = 0.28  # m (ours)
+CHASSIS_SIZE = (0.52, 0.33, 0.22)  # m, L x W x H (USST 024 p. 76 for L and W)
+CHASSIS_Z = 0.095  # m, chassis box centre above the axle (box spans 0.08..0.30 m above ground)
+CHASSIS_MASS = 11.6  # kg
+WHEEL_MASS = 0.5  # kg
+LIDAR_MOUNT = (0.22, 0.0, 0.25 - WHEEL_RADIUS)  # m, in the body frame (0.25 m above the ground)
+WHEEL_KV = 1.5  # N m s / rad, velocity-actuator gain (ours)
+WHEEL_TORQUE = 6.0  # N m, actuator force range (ours)
+
+
+def robot_body(pos=(0.0, 0.0, WHEEL_RADIUS), quat=(1.0, 0.0, 0.0, 0.0), free: bool = True) -> str:
+    """The robot's `<body>` (chassis + 4 wheels), geoms in group 1."""
+    L, W, H = CHASSIS_SIZE
+    wheels = []
+    for name, sx, sy in (("fl", 1, 1), ("fr", 1, -1), ("rl", -1, 1), ("rr", -1, -1)):
+        wheels.append(
+            f'<body name="wheel_{name}" pos="{sx * WHEELBASE / 2} {sy * TRACK / 2} 0">'
+            f'<joint name="j_{name}" type="hinge" axis="0 1 0" damping="0.01"/>'
+            f'<geom type="sphere" size="{WHEEL_RADIUS}" mass="{WHEEL_MASS}" group="1" rgba=".1 .1 .1 1" '
+            f'friction="1.0 0.02 0.001" condim="3"/></body>')
+    joint = '<freejoint name="root"/>' if free else ""
+    return (f'<body name="robot" pos="{pos[0]} {pos[1]} {pos[2]}" quat="{quat[0]} {quat[1]} {quat[2]} {quat[3]}">'
+            f'{joint}<geom name="chassis" type="box" size="{L / 2} {W / 2} {H / 2}" pos="0 0 {CHASSIS_Z}" '
+            f'mass="{CHASSIS_MASS}" group="1" rgba=".8 .3 .1 1" contype="0" conaffinity="0"/>'
+            f'<site name="lidar" pos="{LIDAR_MOUNT[0]} {LIDAR_MOUNT[1]} {LIDAR_MOUNT[2]}" size="0.02"/>'
+            + "".join(wheels) + "</body>")
+
+
+def robot_actuators() -> str:
+    return "<actuator>" + "".join(
+        f'<velocity name="v_{n}" joint="j_{n}" kv="{WHEEL_KV}" forcerange="{-WHEEL_TORQUE} {WHEEL_TORQUE}" '
+        f'forcelimited="true"/>' for n in ("fl", "fr", "rl", "rr")) + "</actuator>"
+
+
+def robot_mjcf(timestep: float = 0.01) -> str:
+    """The wheeled robot alone on a flat plane (the physics model stepped by `mjx.step`)."""
+    return (f'<mujoco model="terrasentia"><option timestep="{timestep}" integrator="implicitfast"/>'
+            '<asset><material name="m"/></asset><worldbody>'
+            '<geom name="ground" type="plane" size="0 0 1" friction="1.0 0.02 0.001" group="2"/>'
+            + robot_body() + "</worldbody>" + robot_actuators() + "</mujoco>")
+
+
+def to_mjcf(field: Field, pose: np.ndarray | None = None, stalk_geom: str = "cylinder",
+            ground: bool = True, row_length: float = 120.0) -> str:
+    """An MJCF scene of one (unbatched) field: each valid stalk as a static `stalk_geom` ("cylinder" or
+    "capsule") from z = 0 to its height (group 0, no collision pairs), the soil as the plane z = 0 (group 2,
+    the LiDAR's ground model), and the robot (group 1) at `pose` = (x, y, z, yaw, pitch, roll) if given."""
+    if stalk_geom not in ("cylinder", "capsule"):
+        raise ValueError(f"stalk_geom must be 'cylinder' or 'capsule', got {stalk_geom!r}")
+    x, y, r, h, v = (np.asarray(a, np.float64) for a in (field.x, field.y, field.r, field.h, field.valid))
+    v = v.astype(bool)
+    geoms = []
+    for xi, yi, ri, hi in zip(x[v].tolist(), y[v].tolist(), r[v].tolist(), h[v].tolist(), strict=True):
+        if stalk_geom == "cylinder":
+            geoms.append(f'<geom type="cylinder" pos="{xi!r} {yi!r} {hi / 2!r}" size="{ri!r} {hi / 2!r}" '
+                         'group="0" contype="0" conaffinity="0" rgba=".2 .6 .2 1"/>')
+        else:  # capsule: cylinder part h - 2r, caps to z = 0 and z = h
+            half = max(hi / 2 - ri, 1e-6)
+            geoms.append(f'<geom type="capsule" pos="{xi!r} {yi!r} {hi / 2!r}" size="{ri!r} {half!r}" '
+                         'group="0" contype="0" conaffinity="0" rgba=".2 .6 .2 1"/>')
+    body = ""
+    if pose is not None:
+        px, py, pz, yaw, pitch, roll = (float(a) for a in pose)
+        q = _quat_zyx(yaw, pitch, roll)
+        body = robot_body((px, py, pz), q)
+    gnd = (f'<geom name="ground" type="plane" pos="{row_length / 2} 0 0" size="{row_length} 50 1" group="2" '
+           'rgba=".5 .4 .3 1"/>') if ground else ""
+    return ('<mujoco model="croprow"><asset><material name="m"/></asset><worldbody>'
+            '<light pos="60 0 30" dir="0 0 -1" directional="true"/>'
+            + gnd + "".join(geoms) + body + "</worldbody></mujoco>")
+
+
+def _quat_zyx(yaw: float, pitch: float, roll: float) -> tuple[float, float, float, float]:
+    """Quaternion (w, x, y, z) of Rz(yaw) Ry(pitch) Rx(roll)."""
+    cy, sy = np.cos(yaw / 2), np.sin(yaw / 2)
+    cp, sp = np.cos(pitch / 2), np.sin(pitch / 2)
+    cr, sr = np.cos(roll / 2), np.sin(roll / 2)
+    return (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy)
+
+
+def scene_model(xml: str):
+    """Compile an MJCF string with MuJoCo (imported here)."""
+    import mujoco
+
+    return mujoco.MjModel.from_xml_string(xml)
