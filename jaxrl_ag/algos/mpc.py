@@ -198,3 +198,95 @@ class MPPI:
 def num_model_steps(mpc: EnumerationMPC, num_actions: int) -> int:
     """Model steps per decision of `EnumerationMPC` (the level-by-level tree)."""
     return int(np.sum([num_actions ** (d + 1) for d in range(mpc.horizon)]))
+
+
+@dataclass(frozen=True)
+class GradientMPC:
+    """Gradient shooting MPC for Box action spaces: optimise the whole action sequence by Adam on the
+    differentiable true model (`jax.grad` through `horizon` env steps), projected onto the box, keeping the
+    best sequence seen; receding horizon with the shifted plan as warm start.
+
+    Why gradient shooting and not MPPI for long-horizon, smooth, multi-dimensional plans (e.g. 24 h x 4
+    greenhouse setpoints = 96 dimensions): one gradient costs about three rollouts, whereas MPPI needs
+    hundreds of sampled rollouts per iteration to make progress in 96 dimensions. It needs the env's step
+    to be differentiable almost everywhere (clips and saturations give zero gradients there, so a good warm
+    start matters). Objective: sum of `cost` over the horizon minus `terminal_value(final state)`.
+    Step sizes are in units of the box width (`learning_rate` 0.05 = 5 % of each action's range).
+    """
+
+    env: Env
+    horizon: int = 24
+    iterations: int = 20
+    learning_rate: float = 0.05
+    cost: StepCost = negative_reward
+    terminal_value: Callable[[Any], jax.Array] | None = None
+
+    def __post_init__(self):
+        space = self.env.action_space()
+        if not isinstance(space, Box) or not space.bounded:
+            raise ValueError(f"GradientMPC needs a bounded Box action space, got {space!r}")
+        if self.horizon < 1 or self.iterations < 1 or not self.learning_rate > 0:
+            raise ValueError("GradientMPC needs horizon >= 1, iterations >= 1 and learning_rate > 0")
+
+    def objective(self, env_params: Any, state: Any, seq: jax.Array, key: jax.Array) -> jax.Array:
+        """Total cost of `seq` (horizon, *action_shape) from `state`, minus the terminal value."""
+
+        def step(s, a):
+            ts = self.env.step(key, s, a, env_params)
+            return ts.state, self.cost(ts)
+
+        final, costs = jax.lax.scan(step, state, seq)
+        total = costs.sum()
+        if self.terminal_value is not None:
+            total = total - self.terminal_value(final)
+        return total
+
+    def plan(self, env_params: Any, state: Any, init: jax.Array, key: jax.Array) -> tuple[jax.Array, jax.Array]:
+        """Optimise from `init`; returns (best sequence, its objective)."""
+        import optax
+
+        space = self.env.action_space(env_params)
+        low, high = jnp.asarray(space.low), jnp.asarray(space.high)
+        width = high - low
+        to_seq = lambda z: low + width * z  # noqa: E731  z in [0, 1]: scale-free steps for every action
+        fn = lambda z: self.objective(env_params, state, to_seq(z), key)  # noqa: E731
+        grad_fn = jax.value_and_grad(fn)
+        opt = optax.adam(self.learning_rate)
+        z0 = jnp.clip((init - low) / width, 0.0, 1.0)
+
+        def it(carry, _):
+            z, opt_state, best_z, best_v = carry
+            v, g = grad_fn(z)
+            g = jnp.where(jnp.isfinite(g), g, 0.0)
+            better = v < best_v
+            best_z = jnp.where(better, z, best_z)
+            best_v = jnp.where(better, v, best_v)
+            upd, opt_state = opt.update(g, opt_state, z)
+            z = jnp.clip(optax.apply_updates(z, upd), 0.0, 1.0)
+            return (z, opt_state, best_z, best_v), None
+
+        carry = (z0, opt.init(z0), z0, jnp.asarray(jnp.inf, jnp.float32))
+        (z, _, best_z, best_v), _ = jax.lax.scan(it, carry, None, length=self.iterations)
+        v_last = fn(z)
+        best_z = jnp.where(v_last < best_v, z, best_z)
+        return to_seq(best_z), jnp.minimum(v_last, best_v)
+
+    def initial_plan(self, env_params: Any = None) -> jax.Array:
+        space = self.env.action_space(env_params)
+        return jnp.broadcast_to(jnp.asarray(space.neutral), (self.horizon,) + space.shape)
+
+    def act(self, env_params: Any, carry: tuple[Any, jax.Array], key: jax.Array) -> tuple[jax.Array, jax.Array]:
+        """Receding horizon with a carried plan: returns (first action, the plan shifted by one step)."""
+        state, init = carry
+        seq, _ = self.plan(env_params, state, init, key)
+        return seq[0], jnp.concatenate([seq[1:], seq[-1:]], axis=0)
+
+    def policy(self, warm_start: Callable[[Any, int], jax.Array] | None = None) -> Callable[[Any, Any, jax.Array], Any]:
+        """`act(env_params, state, key)` without a carried plan: each decision starts from
+        `warm_start(state, horizon)` (e.g. a hand-written controller's plan) or the neutral plan."""
+
+        def act(env_params, state, key):
+            init = self.initial_plan(env_params) if warm_start is None else warm_start(state, self.horizon)
+            return self.plan(env_params, state, init, key)[0][0]
+
+        return act

@@ -12,3 +12,8 @@ register(
     "jaxrl_ag.envs.cartpole:CartPoleContinuous",
     description="CartPole-v1 dynamics with a continuous force a*force_mag, a in [-1, 1]",
 )
+register(
+    "greenhouse",
+    "jaxrl_ag.envs.greenhouse.env:Greenhouse",
+    description="cucumber greenhouse season: hourly CO2/T/RH setpoints + lamp, van Henten climate, buffer crop",
+)

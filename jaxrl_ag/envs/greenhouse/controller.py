@@ -1,0 +1,63 @@
+"""The low-level climate controller: hourly setpoints -> actuator commands, once per sub-step.
+
+The source's agent sets hourly CO2 [ppm], air temperature [degC] and humidity [%RH] setpoints; a greenhouse
+climate computer turns them into heating, ventilation and CO2 dosing. Ours is a set of saturating
+proportional controllers evaluated at the start of every sub-step from the measured state (zero-order hold
+over the sub-step), in the form of greenhouse.md A3 "Setpoint actions", with P-bands after GreenLight's
+rule-based controller (`setGlControlRules.m`; setGlParams: ventHeatPband = 4 degC, co2Band = -100 ppm) and
+actuator limits from mpcrl-greenhouse (u_max = [1.2 mg m^-2 s^-1, 7.5 mm s^-1, 150 W m^-2]):
+
+- heating U_q = clip(feed-forward loss + K_T (T_sp - T), 0, U_q,max), the feed-forward being the van
+  Henten heat loss at the setpoint minus solar and lamp heat (climate computers read the weather station),
+  so that a P-controller holds the setpoint without an integrator state [U];
+- ventilation U_v = clip(U_v,max max((T - T_sp - dead) / band_T, (RH - RH_sp) / band_RH), 0, U_v,max);
+- CO2 dosing U_c = clip(U_c,max (CO2_sp - CO2) / band_c, 0, U_c,max);
+- lamps: electric power = lamp fraction (0 = off, 1 = on; values between dim) x lamp_w_max.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+from flax import struct
+
+
+@struct.dataclass
+class ControllerParams:
+    """Gains, bands and actuator capacities of the setpoint controller."""
+
+    heat_max_w: float = 150.0  # W m^-2, mpcrl-greenhouse u3 max [V]
+    vent_max_m_s: float = 7.5e-3  # m s^-1, mpcrl-greenhouse u2 max 7.5 mm s^-1 [V] (= 100 % opening)
+    co2_max_kg: float = 1.2e-6  # kg m^-2 s^-1, mpcrl-greenhouse u1 max 1.2 mg m^-2 s^-1 [V]
+    heat_gain_w_k: float = 50.0  # W m^-2 degC^-1 [U] (sub-step loop gain dt K/c_cap_q = 0.5 at dt = 300 s)
+    vent_dead_k: float = 1.0  # degC above the setpoint before venting for heat [U]
+    vent_band_k: float = 4.0  # degC, GreenLight ventHeatPband [V]
+    vent_band_rh: float = 20.0  # %RH [U]: full opening at 20 %RH above the setpoint (5 % oscillates at dt=300 s)
+    co2_band_ppm: float = 100.0  # ppm, GreenLight co2Band magnitude [V]
+    lamp_w_max: float = 100.0  # W m^-2 electric [U] (HPS/LED installations 50-200 W m^-2)
+    lamp_heat_frac: float = 0.7  # -, share of lamp power heating the air [U]
+
+    def validate(self) -> None:
+        for name in ("heat_max_w", "vent_max_m_s", "co2_max_kg", "heat_gain_w_k", "vent_band_k", "vent_band_rh",
+                     "co2_band_ppm"):
+            if not float(getattr(self, name)) > 0:
+                raise ValueError(f"greenhouse controller parameter {name} must be > 0, got {getattr(self, name)}")
+        if not float(self.lamp_w_max) >= 0 or not 0.0 <= float(self.lamp_heat_frac) <= 1.0:
+            raise ValueError("greenhouse lamp_w_max must be >= 0 and lamp_heat_frac in [0, 1]")
+
+
+def actuators(t, co2_ppm, rh, co2_sp, t_sp, rh_sp, lamp, w_rad, w_t, c, p: ControllerParams):
+    """Actuator commands for one sub-step.
+
+    t [degC], co2_ppm [ppm], rh [%]: measured air state; *_sp: setpoints; lamp in [0, 1]; w_rad [W m^-2],
+    w_t [degC]: outdoor weather; c: `ClimateParams` (for the feed-forward heat loss). Returns
+    (U_q [W m^-2], U_v [m s^-1], U_c [kg m^-2 s^-1], lamp power [W m^-2], lamp heat [W m^-2]).
+    """
+    # Vent for heat or for humidity, whichever asks for more (the larger of the two demands).
+    demand = jnp.maximum((t - t_sp - p.vent_dead_k) / p.vent_band_k, (rh - rh_sp) / p.vent_band_rh)
+    u_v = jnp.clip(p.vent_max_m_s * demand, 0.0, p.vent_max_m_s)
+    lamp_w = lamp * p.lamp_w_max
+    q_lamp = p.lamp_heat_frac * lamp_w
+    feed_forward = (c.c_cap_q_v * u_v + c.c_ai_ou) * (t_sp - w_t) - c.c_rad_q * w_rad - q_lamp
+    u_q = jnp.clip(feed_forward + p.heat_gain_w_k * (t_sp - t), 0.0, p.heat_max_w)
+    u_c = jnp.clip(p.co2_max_kg * (co2_sp - co2_ppm) / p.co2_band_ppm, 0.0, p.co2_max_kg)
+    return u_q, u_v, u_c, lamp_w, q_lamp
