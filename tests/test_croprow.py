@@ -136,3 +136,189 @@ def test_lidar_noise_and_dropout():
     np.testing.assert_allclose(hits[~dropped].std(), 0.05, rtol=0.15)
     assert np.all(np.asarray(out[:100]) == L.RANGE_MAX)
     chex.assert_tree_all_finite(out)
+
+
+# --- robot physics ------------------------------------------------------------------------------------------
+
+from jaxrl_ag.envs.croprow import robot as R  # noqa: E402
+from jaxrl_ag.envs.croprow.env import CAUSES, CropRow  # noqa: E402
+
+COMMANDS = np.array([[1.0, 0.0], [0.55, 0.0], [0.5, 0.5], [0.5, -0.9], [1.0, 0.9], [0.3, -0.3]], np.float32)
+
+
+@pytest.fixture(scope="module")
+def wheeled_runs():
+    """40 control steps (4 s) of the MJX wheeled robot on flat ground under each constant command."""
+
+    @jax.jit
+    def run(cmd):
+        s0 = R.init_state(jnp.float32(0), jnp.float32(0), jnp.float32(0), False)
+
+        def body(s, _):
+            s = R.step(s, cmd[0], cmd[1], jnp.float32(0.05), False)
+            return s, (s.v, s.w, s.v_cmd, s.pitch, s.roll, s.z)
+
+        return jax.lax.scan(body, s0, None, length=40)[1]
+
+    return np.asarray(jax.vmap(run)(jnp.asarray(COMMANDS)))  # (6 quantities, n_cmd, 40) after stacking
+
+
+def test_straight_drive_reaches_commanded_speed_through_lag(wheeled_runs):
+    v, w, v_cmd = wheeled_runs[0], wheeled_runs[1], wheeled_runs[2]
+    for i in (0, 1):
+        target = COMMANDS[i, 0]
+        # the lagged command follows the exact first-order response: c(t) = target (1 - exp(-t / 50 ms))
+        np.testing.assert_allclose(v_cmd[i, 0], target * (1 - math.exp(-0.1 / 0.05)), rtol=1e-5)
+        assert v[i, 0] < 0.9 * target  # the first 0.1 s is visibly slower (lag + inertia)
+        np.testing.assert_allclose(v[i, 10:].mean(), target, rtol=0.03)  # reaches the speed within 1 s
+        assert np.abs(w[i, 10:]).max() < 0.1  # and keeps straight
+    assert np.abs(wheeled_runs[3:5, :2, 10:]).max() < 0.01  # flat ground, cruising: no pitch/roll (squat < 0.05 rad)
+    assert np.abs(wheeled_runs[3:5, :2]).max() < 0.05
+    np.testing.assert_allclose(wheeled_runs[5, :2, 10:], M.WHEEL_RADIUS, atol=2e-3)  # on its wheels
+
+
+def test_commanded_turn_yields_commanded_yaw_rate(wheeled_runs):
+    """Tolerance: mean yaw rate over 1-4 s within 10 % + 0.02 rad/s of the command (skid-steer slip)."""
+    v, w = wheeled_runs[0], wheeled_runs[1]
+    for i in range(2, len(COMMANDS)):
+        vc, wc = COMMANDS[i]
+        assert abs(w[i, 10:].mean() - wc) <= 0.1 * abs(wc) + 0.02, (COMMANDS[i], w[i, 10:].mean())
+        np.testing.assert_allclose(v[i, 10:].mean(), vc, rtol=0.05)
+
+
+def test_planar_base_is_the_lagged_unicycle():
+    s = R.init_state(jnp.float32(1.0), jnp.float32(0.2), jnp.float32(0.3), True)
+    step = jax.jit(lambda s: R.step(s, jnp.float32(0.8), jnp.float32(0.4), jnp.float32(0.05), True))
+    for _ in range(30):
+        s = step(s)
+    # float64 reference: the same exact-exponential lag per 10 ms substep, exact arcs
+    x, y, yaw, vc, wc = 1.0, 0.2, 0.3, 0.0, 0.0
+    a = 1 - math.exp(-0.01 / 0.05)
+    for _ in range(300):
+        vc += a * (0.8 - vc)
+        wc += a * (0.4 - wc)
+        y1 = yaw + wc * 0.01
+        x += vc / wc * (math.sin(y1) - math.sin(yaw))
+        y += vc / wc * (math.cos(yaw) - math.cos(y1))
+        yaw = y1
+    np.testing.assert_allclose([float(s.x), float(s.y), float(s.yaw)], [x, y, yaw], atol=2e-5)
+
+
+# --- env ----------------------------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def planar_gt():
+    env = CropRow(gt=True, planar=True)
+    return env, env.default_params
+
+
+def _drive(env, params, key, policy, steps):
+    @jax.jit
+    def run(key):
+        obs, s = env.reset(key, params)
+
+        def body(c, k):
+            s, obs, done = c
+            ts = env.step(k, s, policy(obs), params)
+            keep = lambda new, old: jax.tree.map(lambda a, b: jnp.where(done, b, a), new, old)  # noqa: E731
+            return (keep(ts.state, s), ts.obs, done | ts.terminated), (ts.reward, ts.terminated, ts.info, done)
+
+        return jax.lax.scan(body, (s, obs, jnp.zeros((), bool)), jax.random.split(key, steps))[1]
+
+    return run(key)
+
+
+def test_reward_is_eq_3_10_and_collision_causes(planar_gt):
+    env, p = planar_gt
+    # straight ahead at full speed: no collision, reward = exp(-(1-v)^2/0.1) / (1 + exp(2 w^2))
+    obs, s = env.reset(jax.random.key(3), p)
+    ts = env.step(jax.random.key(4), s, jnp.array([1.0, 0.3]), p)
+    v, w = float(ts.obs[0]), float(ts.obs[1])
+    ref = math.exp(-((1.0 - v) ** 2) / 0.1) / (1 + math.exp(2.0 * w * w))
+    np.testing.assert_allclose(float(ts.reward), ref, rtol=1e-5)
+    assert not bool(ts.info["collision"])
+    # each cause, provoked alone
+    hard_left = lambda o: jnp.array([1.0, 1.0])  # noqa: E731
+    cases = {
+        "contact": (p, hard_left),
+        "lateral": (p.replace(d_max=0.05), hard_left),
+        "tilt": (p.replace(tilt_max=1e-4, soil_rms_slope_max_deg=4.0), lambda o: jnp.array([0.0, 0.0])),
+        "stall": (p.replace(stall_v=5.0), lambda o: jnp.array([0.0, 0.0])),
+    }
+    for cause, (pp, policy) in cases.items():
+        r, term, info, done_before = _drive(env, pp, jax.random.key(5), policy, 60)
+        term, codes = np.asarray(term), np.asarray(info["collision_cause"])
+        assert term.any(), cause
+        k = int(np.argmax(term))
+        assert CAUSES[codes[k]] == cause, (cause, CAUSES[codes[k]])
+        # collision step reward: eq. 3.10 with lambda_c = 50 -> below exp(-50)
+        assert float(np.asarray(r)[k]) < 1e-20
+        if cause == "stall":
+            assert k == int(pp.stall_steps) - 1
+
+
+def test_episode_start_and_completion_info(planar_gt):
+    env, p = planar_gt
+    x0 = np.asarray(jax.vmap(lambda k: env.reset(k, p)[1].x0)(jax.random.split(jax.random.key(0), 500)))
+    assert x0.min() >= 0 and x0.max() <= 4.0 and x0.std() > 1.0
+    short = CropRow(gt=True, planar=True, row_length=10.0)
+    pid = lambda o: jnp.array([1.0, jnp.clip(-3.0 * o[3] - 1.5 * o[2], -1, 1)])  # noqa: E731
+    r, term, info, _ = _drive(short, p, jax.random.key(1), pid, 200)
+    term = np.asarray(term)
+    k = int(np.argmax(term))
+    assert term.any() and bool(np.asarray(info["completion"])[k]) and not bool(np.asarray(info["collision"])[k])
+    np.testing.assert_allclose(float(info["distance"][k]), 10.0 - float(env.reset(jax.random.key(1), p)[1].x0),
+                               atol=0.15)
+
+
+def test_wheeled_lidar_env_no_nan_on_rough_ground_and_export():
+    """Random and invalid actions on the steepest soil: finite obs/reward; to_mjcf(state) rebuilds the scan."""
+    env = CropRow(gt=False, planar=False, lidar_mode="sparse")
+    p = env.default_params.replace(soil_rms_slope_max_deg=5.0)
+    batch, steps = 8, 20
+
+    @jax.jit
+    def run(key):
+        _, s = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(key, batch), p)
+        acts = jax.random.uniform(key, (steps, batch, 2), minval=-3, maxval=3)
+        acts = acts.at[3].set(jnp.nan).at[5, :, 0].set(jnp.inf)
+
+        def body(s, x):
+            a, k = x
+            ts = jax.vmap(env.step, in_axes=(0, 0, 0, None))(jax.random.split(k, batch), s, a, p)
+            return ts.state, (jnp.all(jnp.isfinite(ts.obs)), jnp.all(jnp.isfinite(ts.reward)))
+
+        return jax.lax.scan(body, s, (acts, jax.random.split(key, steps)))
+
+    s, (obs_ok, rew_ok) = run(jax.random.key(0))
+    assert bool(obs_ok.all()) and bool(rew_ok.all())
+    one = jax.tree.map(lambda a: a[0], s)
+    m = M.scene_model(env.to_mjcf(one))
+    assert m.ngeom == int(np.asarray(one.field.valid).sum()) + 1 + 5  # stalks + ground + chassis + 4 wheels
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    x, y, z, yaw, pitch, roll = env.pose(one)
+    rot = L.rotation(yaw, pitch, roll)
+    o, dirs = L.beam_rays(jnp.stack([x, y, z]), rot, jnp.asarray(M.LIDAR_MOUNT, jnp.float32),
+                          jnp.asarray(L.beam_angles()))
+    ranges = np.asarray(env.scan(one, p))
+    gid = np.zeros(L.N_BEAMS, np.int32)
+    dist = np.zeros(L.N_BEAMS)
+    mujoco.mj_multiRay(m, d, np.asarray(o, np.float64), np.asarray(dirs, np.float64).reshape(-1),
+                       np.array([1, 0, 1, 0, 0, 0], np.uint8), 1, -1, gid, dist, None, L.N_BEAMS, L.RANGE_MAX)
+    ref = np.where((dist >= 0) & (dist < L.RANGE_MAX), dist, L.RANGE_MAX)
+    np.testing.assert_allclose(ranges, ref, atol=1e-4)
+    # the site "lidar" of the exported robot sits where the LiDAR origin is
+    np.testing.assert_allclose(d.site("lidar").xpos, np.asarray(o), atol=1e-5)
+
+
+def test_params_validated():
+    import jaxrl_ag
+
+    with pytest.raises(ValueError, match="density_max"):
+        jaxrl_ag.make("croprow-gt", density_max=12.0)
+    with pytest.raises(ValueError, match="spacing"):
+        jaxrl_ag.make("croprow-gt", spacing_min=1.2)
+    with pytest.raises(ValueError, match="lidar_mode"):
+        CropRow(lidar_mode="fast")

@@ -18,14 +18,15 @@ import numpy as np
 from jaxrl_ag.envs.croprow.field import Field
 
 WHEEL_RADIUS = 0.095  # m (ours)
-WHEELBASE = 0.32  # m (ours)
-TRACK = 0.28  # m (ours)
+WHEELBASE = 0.20  # m (ours; short so isotropic Coulomb friction lets it skid-turn)
+TRACK = 0.30  # m (ours)
 CHASSIS_SIZE = (0.52, 0.33, 0.22)  # m, L x W x H (USST 024 p. 76 for L and W)
 CHASSIS_Z = 0.095  # m, chassis box centre above the axle (box spans 0.08..0.30 m above ground)
 CHASSIS_MASS = 11.6  # kg
 WHEEL_MASS = 0.5  # kg
 LIDAR_MOUNT = (0.22, 0.0, 0.25 - WHEEL_RADIUS)  # m, in the body frame (0.25 m above the ground)
-WHEEL_KV = 1.5  # N m s / rad, velocity-actuator gain (ours)
+WHEEL_ARMATURE = 0.02  # kg m^2, motor+gearbox inertia at the wheel (ours; keeps the 0.01 s step stable)
+WHEEL_KV = 4.0  # N m s / rad, velocity-actuator gain (ours)
 WHEEL_TORQUE = 6.0  # N m, actuator force range (ours)
 
 
@@ -36,7 +37,7 @@ def robot_body(pos=(0.0, 0.0, WHEEL_RADIUS), quat=(1.0, 0.0, 0.0, 0.0), free: bo
     for name, sx, sy in (("fl", 1, 1), ("fr", 1, -1), ("rl", -1, 1), ("rr", -1, -1)):
         wheels.append(
             f'<body name="wheel_{name}" pos="{sx * WHEELBASE / 2} {sy * TRACK / 2} 0">'
-            f'<joint name="j_{name}" type="hinge" axis="0 1 0" damping="0.01"/>'
+            f'<joint name="j_{name}" type="hinge" axis="0 1 0" damping="0.01" armature="{WHEEL_ARMATURE}"/>'
             f'<geom type="sphere" size="{WHEEL_RADIUS}" mass="{WHEEL_MASS}" group="1" rgba=".1 .1 .1 1" '
             f'friction="1.0 0.02 0.001" condim="3"/></body>')
     joint = '<freejoint name="root"/>' if free else ""

@@ -1,0 +1,264 @@
+"""`"croprow"` and `"croprow-gt"`: follow a crop row under the canopy (thesis `seeds/004_*` sec. 3.3, 4.1-4.4).
+
+A TerraSentia-like skid-steer robot (robot.py, mjcf.py) drives along the lane y = 0 of a procedural
+4-row, 120 m field (field.py). Actions a in [-1, 1]^2 map linearly to v in [0.1, 1.0] m/s and
+w in [-0.9, 0.9] rad/s (sec. 3.3). Control period 0.1 s.
+
+Observations: `"croprow"` the 1081 LiDAR ranges / 6 m in [0, 1] (lidar.py); `"croprow-gt"` the thesis's
+ground-truth features (sec. 4.2-4.3): forward velocity (m/s), yaw rate (rad/s), heading error (rad, yaw
+relative to the row, wrapped), distance error (m, y of the body origin: + = left of the centreline).
+
+Reward, exactly eq. 3.10: r = exp(-(v* - v)^2 / sigma_v^2) / (1 + exp(lambda_w w^2 + lambda_c 1_coll)),
+v* = 1 m/s, sigma_v^2 = 0.1, lambda_w = 2, lambda_c = 50, with v and w the measured forward velocity and
+yaw rate over the step. Collision (1_coll, and the episode ends) when any of:
+ 1 lateral: |y| > d_max (sec. 3.3 (i); d_max anneals 1.9 -> 0.5 m with `curriculum_progress`, cosine);
+ 2 tilt: |pitch| or |roll| > tilt_max. The thesis's 0.01 rad is below what its own <= 5 deg RMS-slope soil
+   gives at rest (tan 5 deg = 0.087 rad), so every episode would end at once; our default 0.25 rad (14 deg)
+   is ~3 x the steepest RMS slope: only a real tip-over hazard triggers it;
+ 3 stall: v < 0.15 m/s while the (lagged) command is >= 0.25 m/s for `stall_steps` consecutive steps (sec. 3.3
+   (iii); one step is not enough: the robot starts at rest and the command lag makes step 1 slow);
+ 4 contact: a stalk within the chassis footprint (box 0.52 x 0.33 m, grown by the stalk radius).
+Episodes start at x0 ~ U(0, 4) m and end on collision or when x > row length (success, sec. 3.3).
+
+Terrain: the soil height field sets the robot's height and attitude kinematically (height and pitch/roll
+of the analytic soil under the body origin, added to the physics' own attitude), which tilts the LiDAR
+so low beams hit the ground. The MJX physics runs on a flat plane: MJX can collide with an hfield, but a
+per-env 120 m field would need a per-env Model (hfield data are model constants), which we judged too
+costly; rough-ground physics (wheel slip on bumps) is therefore not modelled.
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from jaxrl_ag.core.env import Env, Timestep
+from jaxrl_ag.core.spaces import Box
+from jaxrl_ag.envs.croprow import field as F
+from jaxrl_ag.envs.croprow import lidar as L
+from jaxrl_ag.envs.croprow import mjcf as M
+from jaxrl_ag.envs.croprow import robot as R
+
+CAUSES = ("none", "lateral", "tilt", "stall", "contact")
+
+
+@struct.dataclass
+class CropRowParams:
+    """Dynamic parameters (SI units). Thesis sec. 3.3 unless marked (ours)."""
+
+    # field (field.FieldParams)
+    spacing_min: float = 0.7
+    spacing_max: float = 1.0
+    density_min: float = 4.0
+    density_max: float = 9.0
+    plant_height_min: float = 0.4
+    plant_height_max: float = 1.6
+    height_var: float = 0.1
+    radius_min: float = 0.008
+    radius_max: float = 0.018
+    along_jitter: float = 0.6
+    lateral_jitter: float = 0.02
+    soil_rms_slope_max_deg: float = 5.0
+    # actions
+    v_min: float = 0.1  # m/s
+    v_max: float = 1.0
+    w_max: float = 0.9  # rad/s
+    tau_cmd: float = 0.05  # s, first-order command lag
+    # reward eq. 3.10
+    v_star: float = 1.0  # m/s
+    sigma_v2: float = 0.1  # (m/s)^2
+    lambda_w: float = 2.0
+    lambda_c: float = 50.0
+    # collision
+    d_max: float = 0.5  # m, final lateral threshold (sec. 3.3 curriculum end)
+    d_max_start: float = 1.9  # m, curriculum start
+    curriculum_progress: float = 1.0  # 0 = start of the anneal, 1 = done (not enabled in the thesis)
+    tilt_max: float = 0.25  # rad (ours, see module docstring)
+    stall_v: float = 0.15  # m/s
+    stall_cmd: float = 0.25  # m/s
+    stall_steps: int = 3  # (ours)
+    # episode start
+    x0_max: float = 4.0  # m, x0 ~ U(0, x0_max)
+    y0_max: float = 0.05  # m, |y0| ~ U (ours)
+    yaw0_max: float = 0.1  # rad (ours)
+    # LiDAR
+    lidar_noise_std: float = 0.0  # m
+    lidar_dropout: float = 0.0  # probability per beam
+    max_steps: int = 3000  # 0.1 s steps; 120 m at 0.5 m/s needs 2400
+
+    @property
+    def field(self) -> F.FieldParams:
+        return F.FieldParams(self.spacing_min, self.spacing_max, self.density_min, self.density_max,
+                             self.plant_height_min, self.plant_height_max, self.height_var, self.radius_min,
+                             self.radius_max, self.along_jitter, self.lateral_jitter, self.soil_rms_slope_max_deg)
+
+    def validate(self) -> None:
+        self.field.validate()
+        for name in ("v_max", "w_max", "tau_cmd", "sigma_v2", "d_max", "d_max_start", "tilt_max", "stall_v"):
+            if not float(getattr(self, name)) > 0:
+                raise ValueError(f"croprow parameter {name} must be > 0, got {getattr(self, name)}")
+        if not 0 <= float(self.v_min) <= float(self.v_max):
+            raise ValueError(f"croprow needs 0 <= v_min <= v_max, got {self.v_min}, {self.v_max}")
+        if not 0 <= float(self.curriculum_progress) <= 1:
+            raise ValueError(f"croprow curriculum_progress must be in [0, 1], got {self.curriculum_progress}")
+        if not (0 <= float(self.lidar_dropout) <= 1 and float(self.lidar_noise_std) >= 0):
+            raise ValueError("croprow lidar_dropout must be in [0, 1] and lidar_noise_std >= 0")
+        if int(self.max_steps) < 1 or int(self.stall_steps) < 1:
+            raise ValueError("croprow max_steps and stall_steps must be >= 1")
+        if float(self.density_max) > 9.0:
+            raise ValueError("croprow density_max must be <= 9 plants/m (static stalk slots and LiDAR window)")
+        if float(self.plant_height_min) * (1 - float(self.height_var)) <= 0.32:
+            raise ValueError("croprow stalks must stand above the LiDAR (0.25 m + tilt): raise plant_height_min")
+
+
+@struct.dataclass
+class CropRowState:
+    robot: R.RobotState
+    field: F.Field
+    x0: jax.Array  # m, start x
+    stall: jax.Array  # int32, consecutive stalled steps
+    obs: jax.Array
+
+
+class CropRow(Env[CropRowState, CropRowParams]):
+    """Row following from the 1081-beam LiDAR (`gt=False`) or from ground-truth features (`gt=True`).
+
+    Static settings: `planar` (kinematic planar base instead of the MJX wheeled robot), `row_length` (m),
+    `window` (stalks per row the LiDAR tests), `lidar_mode` ("dense" or "sparse", lidar.py), `n_sub`
+    (physics substeps per 0.1 s).
+    """
+
+    def __init__(self, gt: bool = False, planar: bool = False, row_length: float = 120.0, window: int = 128,
+                 lidar_mode: str = "dense", n_sub: int = 10):
+        if lidar_mode not in ("dense", "sparse"):
+            raise ValueError(f"lidar_mode must be 'dense' or 'sparse', got {lidar_mode!r}")
+        if not row_length > 0 or int(window) < 8 or int(n_sub) < 1:
+            raise ValueError("croprow needs row_length > 0, window >= 8, n_sub >= 1")
+        self.gt, self.planar, self.row_length = bool(gt), bool(planar), float(row_length)
+        self.window, self.lidar_mode, self.n_sub = int(window), lidar_mode, int(n_sub)
+        self.n_max = F.max_per_row(self.row_length, 9.0)
+        self._angles = L.beam_angles()
+
+    @property
+    def name(self) -> str:
+        return "croprow-gt" if self.gt else "croprow"
+
+    def __repr__(self) -> str:
+        return f"CropRow(gt={self.gt}, planar={self.planar}, lidar_mode={self.lidar_mode!r})"
+
+    @property
+    def default_params(self) -> CropRowParams:
+        return CropRowParams()
+
+    # -- geometry -------------------------------------------------------------------------------------------
+    def pose(self, s: CropRowState) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array, jax.Array, jax.Array]:
+        """World (x, y, z, yaw, pitch, roll) of the body origin: physics + soil height/attitude."""
+        rb, f = s.robot, s.field
+        gx, gy = F.soil_gradient(f, rb.x, rb.y)
+        cy, sy = jnp.cos(rb.yaw), jnp.sin(rb.yaw)
+        pitch = rb.pitch - jnp.arctan(gx * cy + gy * sy)  # nose up when climbing
+        roll = rb.roll + jnp.arctan(-gx * sy + gy * cy)  # left side up when the soil rises to the left
+        return rb.x, rb.y, rb.z + F.soil_height(f, rb.x, rb.y), rb.yaw, pitch, roll
+
+    def scan(self, s: CropRowState, params: CropRowParams, key: jax.Array | None = None) -> jax.Array:
+        """The 1081 LiDAR ranges (m) at the current state (noise/dropout if `key` is given)."""
+        x, y, z, yaw, pitch, roll = self.pose(s)
+        rot = L.rotation(yaw, pitch, roll)
+        origin, dirs = L.beam_rays(jnp.stack([x, y, z]), rot, jnp.asarray(M.LIDAR_MOUNT, jnp.float32),
+                                   jnp.asarray(self._angles))
+        cand = L.window(s.field, origin[0], self.window, L.RANGE_MAX + params.radius_max + 0.05)
+        r = L.cast(origin, dirs, cand, mode=self.lidar_mode, angles=jnp.asarray(self._angles), rot=rot)
+        if key is not None:
+            r = L.add_noise(key, r, params.lidar_noise_std, params.lidar_dropout)
+        return r
+
+    def _contact(self, s: CropRowState) -> jax.Array:
+        rb = s.robot
+        cx, cy, cr, _, cv = L.window(s.field, rb.x, 16, 0.5)
+        dx, dy = cx - rb.x, cy - rb.y
+        c, sn = jnp.cos(rb.yaw), jnp.sin(rb.yaw)
+        px, py = c * dx + sn * dy, -sn * dx + c * dy
+        inside = (jnp.abs(px) <= M.CHASSIS_SIZE[0] / 2 + cr) & (jnp.abs(py) <= M.CHASSIS_SIZE[1] / 2 + cr) & cv
+        return jnp.any(inside)
+
+    def _obs(self, s: CropRowState, params: CropRowParams, key: jax.Array) -> jax.Array:
+        if self.gt:
+            rb = s.robot
+            head = jnp.arctan2(jnp.sin(rb.yaw), jnp.cos(rb.yaw))
+            o = jnp.stack([rb.v, rb.w, head, rb.y])
+            return jnp.clip(jnp.nan_to_num(o), -10.0, 10.0).astype(jnp.float32)
+        r = self.scan(s, params, key)
+        return jnp.clip(jnp.nan_to_num(r / L.RANGE_MAX, nan=1.0), 0.0, 1.0).astype(jnp.float32)
+
+    # -- contract -------------------------------------------------------------------------------------------
+    def reset_env(self, key: jax.Array, params: CropRowParams) -> tuple[jax.Array, CropRowState]:
+        k_field, k_x, k_y, k_yaw, k_obs = jax.random.split(key, 5)
+        f = F.sample_field(k_field, params.field, self.row_length, self.n_max)
+        x0 = jax.random.uniform(k_x, (), jnp.float32, 0.0, params.x0_max)
+        y0 = jax.random.uniform(k_y, (), jnp.float32, -params.y0_max, params.y0_max)
+        yaw0 = jax.random.uniform(k_yaw, (), jnp.float32, -params.yaw0_max, params.yaw0_max)
+        rb = R.init_state(x0, y0, yaw0, self.planar)
+        s = CropRowState(rb, f, x0, jnp.zeros((), jnp.int32), jnp.zeros(self._obs_shape(), jnp.float32))
+        obs = self._obs(s, params, k_obs)
+        return obs, s.replace(obs=obs)
+
+    def _obs_shape(self) -> tuple[int]:
+        return (4,) if self.gt else (L.N_BEAMS,)
+
+    def command(self, action: jax.Array, params: CropRowParams) -> tuple[jax.Array, jax.Array]:
+        """Action in [-1, 1]^2 -> (v m/s, w rad/s), linear maps (sec. 3.3)."""
+        v = params.v_min + (action[0] + 1.0) * 0.5 * (params.v_max - params.v_min)
+        return v, action[1] * params.w_max
+
+    def d_max(self, params: CropRowParams) -> jax.Array:
+        """Lateral threshold (m): cosine anneal d_max_start -> d_max over curriculum_progress 0 -> 1."""
+        anneal = 0.5 * (1 + jnp.cos(math.pi * params.curriculum_progress))
+        return params.d_max + (params.d_max_start - params.d_max) * anneal
+
+    def step_env(self, key: jax.Array, state: CropRowState, action: jax.Array, params: CropRowParams) -> Timestep:
+        v_t, w_t = self.command(action, params)
+        rb = R.step(state.robot, v_t, w_t, params.tau_cmd, self.planar, self.n_sub)
+        finite = jnp.all(jnp.isfinite(jnp.stack([rb.x, rb.y, rb.yaw, rb.v, rb.w, rb.pitch, rb.roll])))
+        rb = jax.tree.map(lambda a, b: jnp.where(finite, a, b), rb, state.robot)  # never propagate NaN
+        s = state.replace(robot=rb)
+        _, _, _, _, pitch, roll = self.pose(s)
+        lateral = jnp.abs(rb.y) > self.d_max(params)
+        tilt = (jnp.abs(pitch) > params.tilt_max) | (jnp.abs(roll) > params.tilt_max)
+        slow = (rb.v < params.stall_v) & (rb.v_cmd >= params.stall_cmd)
+        stall_n = jnp.where(slow, state.stall + 1, 0)
+        stall = stall_n >= params.stall_steps
+        contact = self._contact(s)
+        coll = lateral | tilt | stall | contact | ~finite
+        cause = jnp.where(contact, 4, jnp.where(lateral, 1, jnp.where(tilt, 2, jnp.where(stall, 3, 0))))
+        done_row = rb.x > self.row_length
+        # eq. 3.10
+        reward = jnp.exp(-((params.v_star - rb.v) ** 2) / params.sigma_v2) / (
+            1.0 + jnp.exp(params.lambda_w * rb.w**2 + params.lambda_c * coll.astype(jnp.float32)))
+        reward = jnp.nan_to_num(reward).astype(jnp.float32)
+        obs = self._obs(s.replace(stall=stall_n), params, key)
+        s = s.replace(stall=stall_n, obs=obs)
+        info = {
+            "distance": (rb.x - state.x0).astype(jnp.float32),
+            "completion": done_row,
+            "lateral_error": rb.y.astype(jnp.float32),
+            "collision": coll,
+            "collision_cause": cause.astype(jnp.int32),
+        }
+        return Timestep(obs, s, reward, coll | done_row, jnp.zeros((), bool), info)
+
+    def observation_space(self, params: CropRowParams | None = None) -> Box:
+        if self.gt:
+            return Box(-10.0, 10.0, (4,))
+        return Box(0.0, 1.0, (L.N_BEAMS,))
+
+    def action_space(self, params: CropRowParams | None = None) -> Box:
+        return Box(-1.0, 1.0, (2,))
+
+    def to_mjcf(self, state: CropRowState, stalk_geom: str = "cylinder") -> str:
+        """MJCF scene of one (unbatched) state: its field and the robot at its pose."""
+        pose = np.array([float(a) for a in self.pose(state)])
+        return M.to_mjcf(state.field, pose, stalk_geom=stalk_geom, row_length=self.row_length)
