@@ -208,3 +208,13 @@ def test_params_validated():
         params.replace(econ=params.econ.replace(cost_weight=2.0)).validate()
     with pytest.raises(ValueError, match="substeps"):
         Greenhouse(substeps=7)
+
+
+def test_weather_window_draws_match_per_time_draws():
+    from jaxrl_ag.envs.greenhouse.weather import WeatherParams, synthetic_weather
+
+    key = jax.random.key(9)
+    for h0 in (0, 11, 12, 23, 35 * 24 + 11):  # windows that cross noon and midnight
+        t = h0 * 3600.0 + 300.0 * jnp.arange(13, dtype=jnp.float32)
+        np.testing.assert_array_equal(np.asarray(synthetic_weather(key, t, 240.0, WeatherParams(), window_days=1)),
+                                      np.asarray(synthetic_weather(key, t, 240.0, WeatherParams())))

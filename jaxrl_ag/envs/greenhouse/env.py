@@ -168,14 +168,15 @@ class Greenhouse(Env[GreenhouseState, GreenhouseParams]):
         return GreenhouseParams()
 
     # --- weather -------------------------------------------------------------------------------------------
-    def weather_at(self, state_key: jax.Array, t_s: jax.Array, params: GreenhouseParams) -> jax.Array:
-        """Weather rows (..., 4) at times t_s [s since the season start]."""
+    def weather_at(self, state_key: jax.Array, t_s: jax.Array, params: GreenhouseParams,
+                   window_days: int | None = None) -> jax.Array:
+        """Weather rows (..., 4) at times t_s [s since the season start] (`window_days`: see synthetic_weather)."""
         if params.weather_table is not None:
             if abs(params.weather_table.dt_s - self.dt) > 1e-6:
                 raise ValueError(f"weather table dt_s={params.weather_table.dt_s} != sub-step {self.dt} s")
             return wx.table_weather(params.weather_table, t_s)
         key = jax.random.wrap_key_data(state_key)
-        return wx.synthetic_weather(key, t_s, params.start_day, params.weather)
+        return wx.synthetic_weather(key, t_s, params.start_day, params.weather, window_days)
 
     # --- observation ------------------------------------------------------------------------------------------
     def raw_obs(self, state: GreenhouseState, params: GreenhouseParams) -> jax.Array:
@@ -222,7 +223,7 @@ class Greenhouse(Env[GreenhouseState, GreenhouseParams]):
         co2_sp, t_sp, rh_sp, lamp = action[0], action[1], action[2], action[3]
         t0 = state.hour.astype(jnp.float32) * 3600.0
         times = t0 + self.dt * jnp.arange(self.substeps + 1, dtype=jnp.float32)
-        wrows = self.weather_at(state.wkey, times, params)  # (S+1, 4)
+        wrows = self.weather_at(state.wkey, times, params, window_days=1)  # (S+1, 4), one hour
         dt = jnp.float32(self.dt)
 
         def sub(y, w):

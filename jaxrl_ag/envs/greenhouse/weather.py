@@ -106,11 +106,15 @@ def _day_draws(key: jax.Array, day: jax.Array, p: WeatherParams) -> tuple[jax.Ar
     return kt.reshape(day.shape), anom.reshape(day.shape)
 
 
-def synthetic_weather(key: jax.Array, t_s: jax.Array, start_day: float, p: WeatherParams) -> jax.Array:
+def synthetic_weather(key: jax.Array, t_s: jax.Array, start_day: float, p: WeatherParams,
+                      window_days: int | None = None) -> jax.Array:
     """Weather at times `t_s` [s since the season start at midnight of day of year `start_day`].
 
     Returns float32 (..., 4): [iglob W m^-2, t_out degC, rh_out %, co2_out ppm]. Pure in (key, t_s).
     Day-level draws are interpolated between day centres (noon), so the weather has no jumps at midnight.
+    `window_days=w` (static) promises that all of `t_s` lie within w - 1 days after the first element: the
+    draws are then made once for the w + 1 days the window touches instead of twice per time (the env's
+    hourly step uses w = 1, i.e. 2 hashes per hour instead of 26). Results are identical either way.
     """
     t_s = jnp.asarray(t_s, jnp.float32)
     day_f = t_s / 86400.0  # days since season start
@@ -120,8 +124,14 @@ def synthetic_weather(key: jax.Array, t_s: jax.Array, start_day: float, p: Weath
     k0 = jnp.floor(pos)
     frac = pos - k0
     k0i = k0.astype(jnp.int32)
-    kt0, an0 = _day_draws(key, k0i, p)
-    kt1, an1 = _day_draws(key, k0i + 1, p)
+    if window_days is None:
+        kt0, an0 = _day_draws(key, k0i, p)
+        kt1, an1 = _day_draws(key, k0i + 1, p)
+    else:
+        base = k0i.reshape(-1)[0]
+        kts, ans = _day_draws(key, base + jnp.arange(window_days + 2, dtype=jnp.int32), p)
+        i = jnp.clip(k0i - base, 0, window_days)
+        kt0, an0, kt1, an1 = kts[i], ans[i], kts[i + 1], ans[i + 1]
     kt = kt0 + frac * (kt1 - kt0)
     anom = an0 + frac * (an1 - an0)
 

@@ -1,0 +1,227 @@
+"""The greenhouse season table (like the source's Table III) and a season plot, one command.
+
+Rows: the grower recipe, its variants (high CO2, warm, cool) and the gradient-shooting MPC on the true model
+with known weather (the upper bound), each over the same synthetic weather years (seeds). Columns: CUM-FW,
+CUM-DW [kg m^-2], net profit [EUR m^-2], heating [MJ m^-2], CO2 [kg m^-2], electricity [kWh m^-2], water
+[m^3 m^-2]. Writes `greenhouse_table_<device>.md/.json` and `greenhouse_season_<device>.png` (climate,
+setpoints, actuators and harvest of the recipe and the MPC side by side) to `--out`.
+
+    python benchmarks/greenhouse_table.py                        # CPU: recipes on 4 years, MPC on 1 (~10 min)
+    python benchmarks/greenhouse_table.py --mpc-seeds 4 --mpc-replan 1   # the full MPC (GPU)
+    python benchmarks/greenhouse_table.py --smoke                # 3-day season, seconds
+
+The MPC re-plans every `--mpc-replan` hours (24-h horizon, `--mpc-iters` Adam steps on the action sequence,
+warm-started from its shifted previous plan, the first from the recipe's plan).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+SOURCE_TABLE_III = {  # source Table III (CUM-FW, CUM-DW), kg m^-2
+    "Sonoma": (42.89, 0.727), "Human": (35.047, 1.017), "iGrow": (42.02, 1.241), "Croperators": (38.39, 1.119),
+    "AiCu": (39.86, 1.174), "Deep Greens": (37.19, 0.902), "DDPG (on policy)": (44.46, 1.198),
+}
+HIST = ("t_in", "rh_in", "co2_ppm", "heat_w", "vent_pct", "co2_dose_mg", "lamp", "cum_fw")
+
+
+def recipe_season(env, params, over, keys, steps):
+    from jaxrl_ag.algos.baselines import GREENHOUSE_RECIPE
+
+    over = {k: jnp.float32(v) for k, v in {**GREENHOUSE_RECIPE, **over}.items()}  # traced: one compile for all
+    return _recipe_run(env, params, steps)(keys, over)
+
+
+_RUNS: dict = {}
+
+
+def _recipe_run(env, params, steps):
+    from jaxrl_ag.algos.baselines import greenhouse_recipe
+
+    if steps in _RUNS:
+        return _RUNS[steps]
+
+    def one(key, over):
+        obs, s = env.reset(key, params)
+
+        def body(c, _):
+            obs, s = c
+            a = greenhouse_recipe(over, obs, key)
+            ts = env.step(key, s, a, params)
+            return (ts.obs, ts.state), ({k: ts.info[k] for k in HIST}, a, ts.reward, obs)
+
+        (_, s), (hist, acts, rew, obs_h) = jax.lax.scan(body, (obs, s), None, length=steps)
+        return s, hist, acts, rew, obs_h
+
+    _RUNS[steps] = jax.jit(jax.vmap(one, in_axes=(0, None)))
+    return _RUNS[steps]
+
+
+def mpc_season(env, params, keys, steps, horizon, iters, replan):
+    from jaxrl_ag.algos.baselines import greenhouse_recipe_plan
+    from jaxrl_ag.algos.mpc import GradientMPC
+    from jaxrl_ag.envs.greenhouse.env import greenhouse_terminal_value
+
+    mpc = GradientMPC(env, horizon=horizon, iterations=iters, terminal_value=greenhouse_terminal_value(params))
+    warm = greenhouse_recipe_plan(env, params)
+    n_dec = -(-steps // replan)
+
+    def one(key):
+        obs, s = env.reset(key, params)
+        plan0 = warm(s, horizon)
+
+        def decision(c, k):
+            obs, s, plan = c
+            seq, _ = mpc.plan(params, s, plan, k)
+
+            def body(c2, a):
+                obs, s = c2
+                ts = env.step(k, s, a, params)
+                return (ts.obs, ts.state), ({n: ts.info[n] for n in HIST}, a, ts.reward, obs)
+
+            (obs, s), out = jax.lax.scan(body, (obs, s), seq[:replan])
+            nxt = jnp.concatenate([seq[replan:], jnp.repeat(seq[-1:], replan, axis=0)], axis=0)
+            return (obs, s, nxt), out
+
+        (_, s, _), out = jax.lax.scan(decision, (obs, s, plan0), jax.random.split(key, n_dec))
+        out = jax.tree.map(lambda x: x.reshape((-1,) + x.shape[2:])[:steps], out)
+        return (s,) + out
+
+    return jax.jit(jax.vmap(one))(keys)
+
+
+def summarise(name, s, rew):
+    from jaxrl_ag.envs.greenhouse.env import K
+
+    inner = s.env_state if hasattr(s, "env_state") else s
+    tot = np.asarray(inner.totals, np.float64)  # (seeds, n_totals)
+    dmc = 0.025
+    cols = {
+        "cum_fw": tot[:, K["harvest_dw_kg"]] / dmc, "cum_dw": tot[:, K["harvest_dw_kg"]],
+        "net_profit": tot[:, K["revenue_eur"]] - tot[:, K["cost_eur"]], "heat_mj": tot[:, K["heat_mj"]],
+        "co2_kg": tot[:, K["co2_dosed_kg"]], "elec_kwh": tot[:, K["elec_kwh"]],
+        "water_m3": tot[:, K["irrigation_l"]] * 1e-3, "return": np.asarray(rew, np.float64).sum(-1),
+    }
+    row = {"policy": name, "seeds": int(tot.shape[0])}
+    for k, v in cols.items():
+        row[k] = float(v.mean())
+        row[k + "_std"] = float(v.std())
+    return row
+
+
+def plot(path, hists, titles):
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        print("matplotlib missing: no plot")
+        return
+    fig, axes = plt.subplots(5, len(hists), figsize=(6.5 * len(hists), 10), sharex=True, squeeze=False)
+    for j, ((h, acts), title) in enumerate(zip(hists, titles, strict=True)):
+        days = np.arange(len(h["t_in"])) / 24.0
+        ax = axes[:, j]
+        ax[0].plot(days, h["t_in"], lw=0.4, label="T in")
+        ax[0].plot(days, acts[:, 1], lw=0.4, alpha=0.7, label="T setpoint")
+        ax[0].set_ylabel("degC")
+        ax[0].set_title(title)
+        ax[1].plot(days, h["co2_ppm"], lw=0.4, label="CO2")
+        ax[1].plot(days, acts[:, 0], lw=0.4, alpha=0.7, label="CO2 setpoint")
+        ax[1].set_ylabel("ppm")
+        ax[2].plot(days, h["rh_in"], lw=0.4, label="RH")
+        ax[2].plot(days, acts[:, 2], lw=0.4, alpha=0.7, label="RH setpoint")
+        ax[2].set_ylabel("%")
+        ax[3].plot(days, h["heat_w"], lw=0.4, label="heating W m-2")
+        ax[3].plot(days, h["vent_pct"], lw=0.4, label="vent %")
+        ax[3].plot(days, 100 * h["lamp"], lw=0.4, label="lamp %")
+        ax[3].plot(days, 50 * h["co2_dose_mg"], lw=0.4, label="CO2 dose x50 mg m-2 s-1")
+        ax[4].plot(days, h["cum_fw"], label="CUM-FW")
+        ax[4].set_ylabel("kg FW m-2")
+        ax[4].set_xlabel("day of season")
+        for a in ax:
+            a.legend(fontsize=6, loc="upper left")
+    fig.tight_layout()
+    fig.savefig(path, dpi=60)
+    plt.close(fig)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--seeds", type=int, default=4, help="weather years for the recipe rows")
+    ap.add_argument("--mpc-seeds", type=int, default=1, help="weather years for the MPC row (the first N)")
+    ap.add_argument("--mpc-horizon", type=int, default=24)
+    ap.add_argument("--mpc-iters", type=int, default=20)
+    ap.add_argument("--mpc-replan", type=int, default=4, help="hours between MPC re-plans")
+    ap.add_argument("--no-mpc", action="store_true")
+    ap.add_argument("--smoke", action="store_true", help="3-day season, small MPC")
+    ap.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results"))
+    ap.add_argument("--tag", default=None)
+    args = ap.parse_args()
+
+    import jaxrl_ag
+    from jaxrl_ag.algos.baselines import GREENHOUSE_VARIANTS
+
+    env, params = jaxrl_ag.make("greenhouse")
+    steps = 72 if args.smoke else int(params.max_steps)
+    if args.smoke:
+        args.mpc_iters, args.mpc_horizon, args.seeds = 3, 6, 2
+    keys = jax.random.split(jax.random.key(2018), args.seeds)
+    device = jax.devices()[0].device_kind
+    tag = args.tag or ("cpu-2core" if device == "cpu" and (os.cpu_count() or 0) <= 2 else device.replace(" ", "_"))
+    rows, hists = [], {}
+    for name, over in GREENHOUSE_VARIANTS.items():
+        t0 = time.perf_counter()
+        s, hist, acts, rew, _ = recipe_season(env, params, over, keys, steps)
+        row = summarise(name, s, rew)
+        row["wall_s"] = round(time.perf_counter() - t0, 1)
+        rows.append(row)
+        hists[name] = (jax.tree.map(lambda x: np.asarray(x[0]), hist), np.asarray(acts[0]))
+        if name == "recipe":
+            sub = summarise("recipe (MPC's years)", jax.tree.map(lambda x: x[: args.mpc_seeds], s),
+                            rew[: args.mpc_seeds])
+        print(json.dumps(row))
+    if not args.no_mpc:
+        t0 = time.perf_counter()
+        s, hist, acts, rew, _ = mpc_season(env, params, keys[: args.mpc_seeds], steps, args.mpc_horizon,
+                                           args.mpc_iters, args.mpc_replan)
+        row = summarise(f"MPC ({args.mpc_horizon} h, replan {args.mpc_replan} h, {args.mpc_iters} it)", s, rew)
+        row["wall_s"] = round(time.perf_counter() - t0, 1)
+        rows.append(sub)
+        rows.append(row)
+        hists["mpc"] = (jax.tree.map(lambda x: np.asarray(x[0]), hist), np.asarray(acts[0]))
+        print(json.dumps(row))
+
+    os.makedirs(args.out, exist_ok=True)
+    stem = os.path.join(args.out, f"greenhouse_table_{tag}" + ("_smoke" if args.smoke else ""))
+    lines = [f"# Greenhouse season table ({device}, jax {jax.__version__}, {steps} h season)", "",
+             "| policy | years | CUM-FW kg/m2 | CUM-DW kg/m2 | net profit EUR/m2 | heating MJ/m2 | CO2 kg/m2 "
+             "| electricity kWh/m2 | water m3/m2 | wall s |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['policy']} | {r['seeds']} | {r['cum_fw']:.2f} +- {r['cum_fw_std']:.2f} | "
+                     f"{r['cum_dw']:.3f} | {r['net_profit']:.2f} +- {r['net_profit_std']:.2f} | {r['heat_mj']:.0f} | "
+                     f"{r['co2_kg']:.2f} | {r['elec_kwh']:.0f} | {r['water_m3']:.3f} | {r.get('wall_s', '-')} |")
+    lines += ["", "Source Table III (their closed simulator, one season): " + ", ".join(
+        f"{k} {v[0]:.2f} / {v[1]:.3f}" for k, v in SOURCE_TABLE_III.items()) + " (CUM-FW / CUM-DW kg m^-2).", "",
+        "Synthetic weather years from `jax.random.split(key(2018), seeds)`; wall s includes compilation. "
+        "Regenerate: `python benchmarks/greenhouse_table.py`."]
+    with open(stem + ".md", "w") as f:
+        f.write("\n".join(lines) + "\n")
+    with open(stem + ".json", "w") as f:
+        json.dump({"device": device, "jax": jax.__version__, "steps": steps, "rows": rows, "args": vars(args)},
+                  f, indent=1)
+    pair = ["recipe", "mpc" if "mpc" in hists else "high-co2"]
+    plot(stem.replace("greenhouse_table", "greenhouse_season") + ".png", [hists[p] for p in pair],
+         [f"{p} (weather year 0)" for p in pair])
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
