@@ -103,7 +103,130 @@ def greenhouse_recipe_plan(env: Any, params: Any) -> Callable[[Any, Any], jax.Ar
     return lambda state, horizon: recipe_plan(env, params, state, horizon, greenhouse_recipe)
 
 
-_REFERENCES = {"cartpole": _cartpole_references, "greenhouse": _greenhouse_references}
+# --- aircraft ---------------------------------------------------------------------------------------------------
+def _aircraft_env_state(state: Any) -> Any:
+    """The `AircraftEnvState` inside wrapper states (TimeLimit/AutoReset/EpisodeStats nest `env_state`)."""
+    while hasattr(state, "env_state"):
+        state = state.env_state
+    return state
+
+
+def aircraft_pursuit(params: Any, state: Any, key: jax.Array) -> jax.Array:
+    """A hand-written lead-pursuit pilot on the true state (`use_state=True`); `params` are the env params.
+
+    Aims at where the target will be in min(d / 400 m/s, 15 s): banks toward that bearing (roll = 2 x the
+    heading error, at most 80 deg, plus rudder), pulls the load factor that holds the flight path in the
+    banked turn plus a first-order correction toward the elevation of the aim point (at most +-30 deg, and
+    climbing when below 1.5 km), and sets the throttle to close at d / 10 s faster than the target (at least
+    30 m/s, at most 400 m/s).
+    """
+    from jaxrl_ag.envs.aircraft import dynamics as dyn
+
+    p = params
+    st = _aircraft_env_state(state)
+    a, t = st.aircraft, st.target
+    rel0 = t.position - a.position
+    d = jnp.sqrt(jnp.sum(rel0 * rel0))
+    lead = jnp.clip(d / 400.0, 0.0, 15.0)
+    rel = rel0 + t.velocity * lead
+    horiz = jnp.sqrt(rel[0] ** 2 + rel[1] ** 2)
+    err = jnp.mod(jnp.degrees(jnp.arctan2(rel[0], rel[1])) - a.heading + 180.0, 360.0) - 180.0
+    des_pitch = jnp.clip(jnp.degrees(jnp.arctan2(rel[2], horiz)), -30.0, 30.0)
+    des_pitch = jnp.where(a.z < 1500.0, jnp.maximum(des_pitch, (1500.0 - a.z) / 100.0), des_pitch)
+    roll = jnp.clip(2.0 * err, -80.0, 80.0)
+    gamma, phi = jnp.radians(a.pitch), jnp.radians(roll)
+    gamma_rate = jnp.radians(0.15 * (des_pitch - a.pitch))  # rad/s
+    pull = (jnp.cos(gamma) + a.v / p.gravity * gamma_rate) / jnp.maximum(jnp.cos(phi), 0.15)
+    v_des = jnp.sqrt(jnp.sum(t.velocity**2)) + jnp.clip(d / 10.0, 30.0, 400.0)
+    throttle = jnp.clip(1.0 + (v_des - a.v) / 30.0, 0.0, 2.0)
+    rudder = jnp.clip(err / 5.0, -1.0, 1.0) * p.rudder_max
+    c = dyn.Controls(pull, throttle, roll, rudder)
+    return jnp.clip(dyn.action_from_controls(dyn.clip_controls(c, p), p), -1.0, 1.0)
+
+
+def aircraft_pursuit_plan(env: Any, env_params: Any, state: Any, horizon: int) -> jax.Array:
+    """(horizon, 4): the pursuit pilot's actions along its own closed-loop rollout on the true model (a
+    warm start for planners that beats a constant action: it already turns toward the target)."""
+
+    def body(s, _):
+        a = aircraft_pursuit(env_params, s, jax.random.key(0))
+        return env.step(jax.random.key(0), s, a, env_params).state, a
+
+    return jax.lax.scan(body, state, None, length=horizon)[1]
+
+
+def aircraft_cost_to_go(params: Any, closing_floor: float = 10.0, max_time: float = 600.0
+                        ) -> Callable[[Any], jax.Array]:
+    """Terminal cost of the aircraft MPC: the pilot-model cost still to come until capture, if the aircraft
+    kept its current closing rate: t_go * (the mean distance cost on the way + cruise fuel per tick), with
+    t_go = (d - capture_radius) / max(closing rate, closing_floor) in ticks, at most max_time s.
+
+    A 21-s horizon alone is myopic here: a capture ends all future costs, but the planner sees at most 21 of
+    them, so from far away it saves fuel by *not* chasing (measured: it never closed on a target 40 km
+    ahead), and near the target it trails at ~600 m instead of closing the last few hundred metres.
+    """
+
+    def cost(state: Any) -> jax.Array:
+        p = params
+        st = _aircraft_env_state(state)
+        rel = st.target.position - st.aircraft.position
+        d = jnp.sqrt(jnp.sum(rel * rel))
+        closing = -jnp.sum(rel * (st.target.velocity - st.aircraft.velocity)) / jnp.maximum(d, 1.0)
+        t_go = jnp.minimum(jnp.maximum(d - p.capture_radius, 0.0) / jnp.maximum(closing, closing_floor), max_time)
+        per_tick = 0.5 * p.w_distance * d / p.distance_scale + p.w_fuel * 1.0  # ~1 kg of fuel per cruise tick
+        return t_go / p.dt * per_tick
+
+    return cost
+
+
+# MPPI settings of the aircraft reference (thesis ch. 6.2: a 21 s horizon on the true model).
+AIRCRAFT_MPC = {"horizon": 21, "num_samples": 256, "iterations": 2, "temperature": 0.3, "noise_std": 0.3}
+
+
+def aircraft_mpc(env: Any, params: Any, **overrides: Any) -> Any:
+    """The aircraft's model-optimisation reference: MPPI over a 21-tick (21 s) horizon on the true model,
+    minimising the env's own cost (-reward: the pilot model, crash penalty included; captures end the
+    rollout's cost) plus `aircraft_cost_to_go` beyond the horizon, warm-started from the pursuit pilot's
+    rollout (and from the shifted previous plan when the caller carries it).
+
+    Why MPPI (sampling) and not gradient shooting: the model is differentiable almost everywhere, but the
+    parts that decide a pursuit are not: the speed envelope and ceiling are hard clamps (zero gradient
+    exactly where a fighter flies, at the speed limit with the afterburner on), capture and crash are
+    terminations (a step change of the cost), and the heading wraps. Sampled rollouts see those effects;
+    gradients do not. The plan is small (21 x 4 = 84 numbers) and the warm start already points at the target,
+    so a few hundred samples suffice, and each is one cheap vmapped rollout.
+    """
+    from jaxrl_ag.algos.mpc import MPPI
+
+    return MPPI(env, **{**AIRCRAFT_MPC, "terminal_cost": aircraft_cost_to_go(params), **overrides})
+
+
+def aircraft_mpc_policy(mppi: Any) -> Callable[[Any, Any, jax.Array], jax.Array]:
+    """`act(env_params, state, key)` for `evaluate(use_state=True)`: plans from the pursuit warm start each
+    decision (the stateless interface cannot carry the previous plan)."""
+
+    def act(env_params, state, key):
+        init = aircraft_pursuit_plan(mppi.env, env_params, state, mppi.horizon)
+        return mppi.plan(env_params, state, init, key)[0]
+
+    return act
+
+
+def _aircraft_references(env: Any, params: Any) -> dict[str, Callable[[], Reference]]:
+    def mpc() -> Reference:
+        mppi = aircraft_mpc(env, params)
+        desc = (f"MPPI on the true model, {mppi.horizon}-s horizon, {mppi.num_samples} samples x "
+                f"{mppi.iterations} iterations, pursuit warm start (thesis 6.2)")
+        return Reference("mpc", aircraft_mpc_policy(mppi), params, True, desc)
+
+    return {
+        "pursuit": lambda: Reference("pursuit", aircraft_pursuit, params, True,
+                                     "hand-written lead pursuit: bank toward the lead point, close on afterburner"),
+        "mpc": mpc,
+    }
+
+
+_REFERENCES = {"cartpole": _cartpole_references, "greenhouse": _greenhouse_references, "aircraft": _aircraft_references}
 
 
 def reference_names(env_name: str) -> list[str]:

@@ -138,6 +138,9 @@ class MPPI:
     temperature: float = 1.0
     noise_std: float = 0.5
     cost: StepCost = negative_reward
+    # terminal_cost(final env state) -> the cost beyond the horizon, added to rollouts that have not ended
+    # (Rawlings, Mayne & Diehl 2017, sec. 2.5); None: none.
+    terminal_cost: Callable[[Any], jax.Array] | None = None
 
     def __post_init__(self):
         space = self.env.action_space()
@@ -157,8 +160,10 @@ class MPPI:
             c = jnp.where(done, 0.0, self.cost(ts))
             return (ts.state, done | ts.done), c
 
-        _, costs = jax.lax.scan(step, (state, jnp.zeros((), bool)), seq)
-        return costs.sum()
+        (final, done), costs = jax.lax.scan(step, (state, jnp.zeros((), bool)), seq)
+        if self.terminal_cost is None:
+            return costs.sum()
+        return costs.sum() + jnp.where(done, 0.0, self.terminal_cost(final))
 
     def plan(self, env_params: Any, state: Any, mean: jax.Array, key: jax.Array) -> jax.Array:
         space = self.env.action_space(env_params)

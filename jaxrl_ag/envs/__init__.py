@@ -13,6 +13,11 @@ register(
     description="CartPole-v1 dynamics with a continuous force a*force_mag, a in [-1, 1]",
 )
 register(
+    "aircraft",
+    "jaxrl_ag.envs.aircraft.env:AircraftEnv",
+    description="fighter point-mass model flown to a moving target under the thesis's pilot-model cost",
+)
+register(
     "greenhouse",
     "jaxrl_ag.envs.greenhouse.env:Greenhouse",
     description="cucumber greenhouse season: hourly CO2/T/RH setpoints + lamp, van Henten climate, buffer crop",

@@ -1,0 +1,384 @@
+"""The aircraft simulator: dynamics vs an independent float64 NumPy reference, Table 1 physics sanity, the
+pilot-model reward and terminations, fuzz and determinism, and the reference controllers' captures."""
+
+import math
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxrl_ag
+from jaxrl_ag.envs.aircraft import dynamics as dyn
+from jaxrl_ag.envs.aircraft import scenarios as sc
+from jaxrl_ag.envs.aircraft.env import OBS_DIM, AircraftEnv, AircraftEnvParams, level_throttle
+from jaxrl_ag.envs.aircraft.target import TargetState, target_step
+
+P = AircraftEnvParams()
+
+# Thesis Table 2, typed again here (the reference does not read the module's copy).
+TABLE2_Z = np.arange(0.0, 15_001.0, 1000.0)
+TABLE2_RHO = np.array([1.22500, 1.11200, 1.00700, 0.90930, 0.81940, 0.73640, 0.66010, 0.59000, 0.52580, 0.46710,
+                       0.41350, 0.36976, 0.32602, 0.28228, 0.23854, 0.19480])
+
+
+# ---------------------------------------------------------------------------------------------- float64 reference
+def ref_rho(z):
+    return np.interp(z, TABLE2_Z, TABLE2_RHO)
+
+
+def ref_vlimits(z, p):
+    z = np.clip(z, 0.0, p.z_max)
+    vmax = np.where(z <= p.z_max_speed, p.v_max_sl + (p.v_max - p.v_max_sl) * z / p.z_max_speed,
+                    p.v_max + (p.v_max_alt - p.v_max) * (z - p.z_max_speed) / (p.z_max - p.z_max_speed))
+    return p.v_min_sl * np.sqrt(TABLE2_RHO[0] / ref_rho(z)), vmax
+
+
+def ref_step(s, a, p, substeps=4):
+    """One tick of the documented equations in float64: s (N, 8) = x, y, z, v, heading, pitch, roll, fuel;
+    a (N, 4) normalised actions."""
+    s = s.astype(np.float64).copy()
+    a = np.clip(a.astype(np.float64), -1, 1)
+    n = p.n_min + (a[:, 0] + 1) / 2 * (p.n_max - p.n_min)
+    tau = a[:, 1] + 1
+    roll = a[:, 2] * p.roll_max
+    rudder = a[:, 3] * p.rudder_max
+    x, y, z, v, hd, pitch, _, fuel = s.T
+    z = np.clip(z, 0, p.z_max)
+    vmin, vmax = ref_vlimits(z, p)
+    v = np.clip(v, vmin, vmax)
+    hd = np.mod(hd, 360.0)
+    pitch = np.clip(pitch, -90, 90)
+    t_eff = np.where(tau <= 1, tau * p.thrust_mil, p.thrust_mil + (tau - 1) * (p.thrust_full - p.thrust_mil))
+    mil, full = p.sfc_mil * p.thrust_mil / 1e3, p.sfc_full * p.thrust_full / 1e3  # kg/h
+    kg_h = np.where(tau <= 1, tau * mil, mil + (tau - 1) * (full - mil))
+    h = p.dt / substeps
+    r = np.radians(roll)
+    for _ in range(substeps):
+        rho = ref_rho(z)
+        sig = (rho / TABLE2_RHO[0]) ** p.thrust_lapse
+        g_, h_ = np.radians(pitch), np.radians(hd)
+        q = 0.5 * rho * v**2
+        lift = n * p.mass * p.gravity
+        drag = q * p.wing_area * p.cd0 * (1 + p.equipment_drag_pct / 100) + p.k_induced * lift**2 / (q * p.wing_area)
+        dv = (t_eff * sig - drag) / p.mass - p.gravity * np.sin(g_)
+        dpitch = np.degrees(p.gravity / v * (n * np.cos(r) - np.cos(g_)))
+        dhd = np.degrees(p.gravity * n * np.sin(r) / (v * np.maximum(np.cos(g_), p.cos_gamma_floor))) + rudder
+        x = x + h * v * np.cos(g_) * np.sin(h_)
+        y = y + h * v * np.cos(g_) * np.cos(h_)
+        z = np.clip(z + h * v * np.sin(g_), 0, p.z_max)
+        fuel = fuel + h * kg_h * sig / 3600
+        hd = np.mod(hd + h * dhd, 360.0)
+        pitch = np.clip(pitch + h * dpitch, -90, 90)
+        vmin, vmax = ref_vlimits(z, p)
+        v = np.clip(v + h * dv, vmin, vmax)
+    return np.stack([x, y, z, v, hd, pitch, roll, fuel], 1)
+
+
+def to_state(s):
+    return dyn.AircraftState(*[jnp.asarray(s[:, i], jnp.float32) for i in range(8)])
+
+
+def from_state(st):
+    return np.stack([np.asarray(getattr(st, f), np.float64)
+                     for f in ("x", "y", "z", "v", "heading", "pitch", "roll", "fuel")], 1)
+
+
+def random_states(rng, n):
+    z = rng.uniform(0, 15_000, n)
+    vmin, vmax = ref_vlimits(z, P)
+    s = np.stack([rng.uniform(-5e4, 5e4, n), rng.uniform(-5e4, 5e4, n), z, rng.uniform(vmin, vmax),
+                  rng.uniform(0, 360, n), rng.uniform(-85, 85, n), rng.uniform(-90, 90, n), rng.uniform(0, 2000, n)], 1)
+    return s.astype(np.float32)
+
+
+@pytest.fixture(scope="module")
+def jit_step():
+    return jax.jit(jax.vmap(lambda s, a, p: dyn.step(s, dyn.controls_from_action(a, p), p), in_axes=(0, 0, None)))
+
+
+def test_dynamics_match_float64_reference(jit_step):
+    rng = np.random.default_rng(0)
+    s = random_states(rng, 1000)
+    a = rng.uniform(-1.1, 1.1, (1000, 4)).astype(np.float32)
+    ours = from_state(jit_step(to_state(s), jnp.asarray(a), P))
+    ref = ref_step(s.astype(np.float64), a.astype(np.float64), P)
+    # Relative error per component; floors (1 m, 1 m/s, 1 deg, 1 kg) where a quantity crosses zero. Heading is
+    # relative to its 360-deg range: a float32 heading that wraps past 360 carries the 3e-5 deg resolution
+    # of numbers near 360 into a small heading.
+    floor = np.array([1.0, 1.0, 1.0, 1.0, 360.0, 1.0, 1.0, 1.0])
+    err = np.abs(ours - ref)
+    err[:, 4] = np.abs((ours[:, 4] - ref[:, 4] + 180) % 360 - 180)  # heading: the angular difference
+    rel = err / np.maximum(np.abs(ref), floor)
+    assert rel.max() < 1e-5, f"max rel err {rel.max():.2e} in component {np.unravel_index(rel.argmax(), rel.shape)}"
+    # The sample exercises the clamps too: the speed envelope and the pitch limit.
+    vmin, vmax = ref_vlimits(ref[:, 2], P)
+    assert np.sum(np.isclose(ref[:, 3], vmax) | np.isclose(ref[:, 3], vmin)) > 10
+    assert np.all((ours[:, 4] >= 0) & (ours[:, 4] < 360))
+
+
+def test_density_is_table2_interpolation():
+    z = np.linspace(-500, 16_000, 997)
+    np.testing.assert_allclose(np.asarray(dyn.air_density(jnp.asarray(z, jnp.float32))), ref_rho(z), rtol=2e-6)
+
+
+def _level_hold(p, z0, v0):
+    """A level-flight autopilot: pull the load factor that returns to z0 with pitch damping, trim throttle
+    plus speed feedback, wings level."""
+
+    def act(s):
+        pull = jnp.cos(jnp.radians(s.pitch)) + 0.002 * (z0 - s.z) - 0.2 * s.pitch
+        throttle = level_throttle(s.v, s.z, p) + 0.02 * (v0 - s.v)
+        return dyn.Controls(pull, throttle, jnp.zeros(()), jnp.zeros(()))
+
+    return act
+
+
+def test_one_hour_cruise_stays_inside_envelope():
+    z0, v0 = 8_000.0, 250.0
+    act = _level_hold(P, z0, v0)
+    s0 = dyn.AircraftState(*[jnp.float32(x) for x in (0, 0, z0 - 300.0, v0 + 20.0, 45.0, 2.0, 0, 0)])
+
+    def body(s, _):
+        s = dyn.step(s, act(s), P)
+        return s, (s.z, s.v, s.pitch, s.fuel)
+
+    _, (z, v, pitch, fuel) = jax.jit(lambda s: jax.lax.scan(body, s, None, 3600))(s0)
+    z, v = np.asarray(z), np.asarray(v)
+    vmin, vmax = ref_vlimits(z, P)
+    assert np.all(np.isfinite(z)) and np.all(np.isfinite(v))
+    assert np.all((z > 0) & (z < P.z_max)) and np.all((v > vmin + 1) & (v < vmax - 1)), "left the envelope"
+    assert np.all(np.abs(z - z0) < 400) and abs(z[-1] - z0) < 5 and abs(v[-1] - v0) < 1
+    # Fuel burned over the hour = the integral of the level-flight flow (within the settling transient).
+    flow = float(dyn.fuel_flow(level_throttle(jnp.float32(v0), jnp.float32(z0), P), jnp.float32(z0), P))
+    assert abs(float(fuel[-1]) - 3600 * flow) / (3600 * flow) < 0.01
+
+
+@pytest.mark.parametrize("z, v_expected", [(0.0, 480.0), (12_000.0, 532.0)])
+def test_full_thrust_level_flight_settles_at_table1_max_speed(z, v_expected):
+    # The explicit envelope is widened so that drag = thrust is what stops the acceleration, not the clamp.
+    p = P.replace(v_max_sl=900.0, v_max=900.0, v_max_alt=900.0)
+    s0 = dyn.AircraftState(*[jnp.float32(x) for x in (0, 0, z, 300.0, 0, 0, 0, 0)])
+    full = dyn.Controls(jnp.float32(1), jnp.float32(2), jnp.float32(0), jnp.float32(0))
+    v = jax.jit(lambda s: jax.lax.scan(lambda s, _: (dyn.step(s, full, p), s.v), s0, None, 900))(s0)[1]
+    v = np.asarray(v)
+    assert abs(v[-1] - v_expected) < 1.0, v[-1]
+    assert abs(v[-1] - v[-60]) < 0.05  # settled
+    assert np.all(np.diff(v) >= -1e-3)  # approached from below, no overshoot
+    # With the default envelope the same flight ends at the same speed (the clamp agrees with the physics).
+    s = s0
+    for _ in range(3):
+        s = jax.lax.fori_loop(0, 300, lambda i, s: dyn.step(s, full, P), s)
+    assert abs(float(s.v) - v_expected) < 1.0
+
+
+@pytest.mark.parametrize("z", [0.0, 6_000.0])
+def test_fuel_flow_matches_specific_consumptions(z):
+    for throttle, sfc, thrust in ((1.0, P.sfc_mil, P.thrust_mil), (2.0, P.sfc_full, P.thrust_full)):
+        s0 = dyn.AircraftState(*[jnp.float32(x) for x in (0, 0, z, 300.0, 0, 0, 0, 0)])
+        c = dyn.Controls(jnp.float32(1), jnp.float32(throttle), jnp.float32(0), jnp.float32(0))
+        s1 = dyn.step(s0, c, P)
+        t_now = float(dyn.thrust(jnp.float32(throttle), jnp.float32(z), P))
+        # kg burned in one 1-s tick per kN of thrust, per hour = the specific consumption of Table 1.
+        np.testing.assert_allclose(float(s1.fuel) * 3600 / (t_now / 1000), sfc, rtol=1e-5)
+        if z == 0.0:
+            np.testing.assert_allclose(t_now, thrust, rtol=1e-6)
+            np.testing.assert_allclose(float(s1.fuel), sfc * thrust / 1000 / 3600, rtol=1e-5)
+
+
+def test_7_5g_level_turn_rate_is_textbook():
+    n, v, z = 7.5, 300.0, 5_000.0
+    roll = math.degrees(math.acos(1 / n))  # level turn: n cos(roll) = 1
+    expected = math.degrees(P.gravity * math.sqrt(n * n - 1) / v)  # deg/s, g sqrt(n^2 - 1) / v
+    s = dyn.AircraftState(*[jnp.float32(x) for x in (0, 0, z, v, 10.0, 0, roll, 0)])
+    c = dyn.Controls(jnp.float32(n), jnp.float32(2), jnp.float32(roll), jnp.float32(0))
+    rate = float(dyn.derivatives(s, c, P)[4])
+    np.testing.assert_allclose(rate, expected, rtol=1e-5)
+    # Over one tick the speed bleeds a little (induced drag at 7.5 g); the turn follows g sqrt(n^2-1)/v(t).
+    p = P.replace(dt=0.1)
+    s1 = dyn.step(s, c, p, substeps=8)
+    turned = float(s1.heading) - 10.0
+    np.testing.assert_allclose(turned, expected * 0.1 * v / (0.5 * (v + float(s1.v))), rtol=2e-4)
+    assert abs(float(s1.pitch)) < 1e-3 and abs(float(s1.z) - z) < 0.05  # level
+
+
+def test_heading_wraps_and_pitch_roll_clamp():
+    s = dyn.AircraftState(*[jnp.float32(x) for x in (0, 0, 5000, 200, 359.0, 89.0, 0, 0)])
+    c = dyn.Controls(jnp.float32(7.5), jnp.float32(1), jnp.float32(90), jnp.float32(1))
+    s1 = dyn.step(s, c, P)
+    assert 0 <= float(s1.heading) < 360 and float(s1.pitch) <= 90 and float(s1.roll) == 90
+    s2 = dyn.step(s.replace(heading=jnp.float32(0.5)), dyn.Controls(jnp.float32(1), jnp.float32(1),
+                                                                     jnp.float32(-90), jnp.float32(-1)), P)
+    assert 180 < float(s2.heading) < 360
+
+
+def test_target_arc_is_exact():
+    t = TargetState(*[jnp.float32(x) for x in (0, 0, 5000, 200, 0, 3.0, 10.0)])
+    t60 = jax.lax.fori_loop(0, 60, lambda i, t: target_step(t, jnp.float32(1.0)), t)
+    radius = 200 / math.radians(3.0)  # a right turn from heading north: centre at (radius, 0)
+    np.testing.assert_allclose(float(jnp.hypot(t60.x - radius, t60.y)), radius, rtol=1e-5)
+    np.testing.assert_allclose(float(t60.heading), 180.0, atol=1e-3)
+    np.testing.assert_allclose([float(t60.x), float(t60.y)], [2 * radius, 0.0], atol=0.05)
+    assert abs(float(t60.z) - 5600) < 1e-2
+
+
+# ------------------------------------------------------------------------------------------------------ the env
+def test_reward_is_minus_the_cost_terms_and_info():
+    env, p = jaxrl_ag.make("aircraft")
+    obs, s = env.reset(jax.random.key(0), p)
+    chex.assert_shape(obs, (OBS_DIM,))
+    a = jnp.array([0.3, 1.0, 0.5, -0.2])
+    s = s.replace(env_state=s.env_state.replace(aircraft=s.env_state.aircraft.replace(pitch=jnp.float32(0.0))))
+    ts = env.step(jax.random.key(1), s, a, p)
+    terms = ["cost_distance", "cost_input", "cost_fuel", "cost_level", "cost_terminal"]
+    np.testing.assert_allclose(-float(ts.reward), sum(float(ts.info[k]) for k in terms), rtol=1e-6)
+    for k in ("distance", "fuel_burned", "captured", *terms):
+        assert k in ts.info
+    prev = np.asarray(s.env_state.prev_action)
+    np.testing.assert_allclose(float(ts.info["cost_input"]), np.mean((np.asarray(a) - prev) ** 2), rtol=1e-6)
+    # Full afterburner for a tick burns sfc_full * T_full(z) / 3600 kg.
+    z = float(s.env_state.aircraft.z)
+    expect = P.sfc_full * float(dyn.thrust(jnp.float32(2), jnp.float32(z), P)) / 1000 / 3600
+    # (rtol: the 5.6-g pull climbs during the tick, and the flow falls with the density.)
+    np.testing.assert_allclose(float(ts.info["fuel_burned"]), expect, rtol=2e-3)
+    np.testing.assert_allclose(float(ts.info["cost_fuel"]), P.w_fuel * float(ts.info["fuel_burned"]), rtol=1e-6)
+
+
+def test_observation_is_order_one_over_resets():
+    env = AircraftEnv()
+    obs, _ = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(jax.random.key(0), 4096), P)
+    obs = np.asarray(obs)
+    assert np.all(np.isfinite(obs)) and np.abs(obs).max() <= 10.0
+    assert np.all(np.abs(obs).mean(0) < 3.0)
+    assert np.all(obs.std(0)[[0, 1, 2, 4, 5, 6, 10, 11, 15, 16]] > 0.05)  # informative, not constant
+
+
+def test_capture_crash_and_lost_terminate():
+    env = AircraftEnv()
+    level = jnp.array([2 * (1 - P.n_min) / (P.n_max - P.n_min) - 1, 0.0, 0.0, 0.0])
+    # Target 100 m ahead, head-on at 200 m/s: passed during the tick (end distance 350 m > radius, closest 0).
+    s = sc.scenario_state("close_behind", P)
+    s = s.replace(target=s.target.replace(y=jnp.float32(100.0), v=jnp.float32(200.0), heading=jnp.float32(180.0)))
+    ts = env.step(jax.random.key(0), s, level, P)
+    assert bool(ts.terminated) and bool(ts.info["captured"]) and float(ts.info["cost_terminal"]) == 0
+    assert float(ts.info["distance"]) > P.capture_radius
+    # Diving into the ground.
+    s = sc.scenario_state("close_behind", P)
+    s = s.replace(aircraft=s.aircraft.replace(z=jnp.float32(100.0), pitch=jnp.float32(-60.0)))
+    ts = env.step(jax.random.key(0), s, level, P)
+    assert bool(ts.terminated) and bool(ts.info["crashed"]) and float(ts.info["cost_terminal"]) == P.crash_penalty
+    # Too far away.
+    s = sc.scenario_state("close_behind", P)
+    s = s.replace(target=s.target.replace(y=jnp.float32(70_000.0)))
+    ts = env.step(jax.random.key(0), s, level, P)
+    assert bool(ts.terminated) and bool(ts.info["lost"])
+    # An ordinary step does not terminate.
+    ts = env.step(jax.random.key(0), sc.scenario_state("large_distance_ahead", P), level, P)
+    assert not bool(ts.terminated)
+
+
+def test_time_limit_from_params():
+    env, p = jaxrl_ag.make("aircraft", max_steps=5)
+    _, s = env.reset(jax.random.key(0), p)
+    for _ in range(5):
+        ts = env.step(jax.random.key(0), s, jnp.zeros(4), p)
+        s = ts.state
+    assert bool(ts.truncated)
+
+
+def test_fuzz_extreme_actions_and_states():
+    env, p = jaxrl_ag.make("aircraft")
+    specials = jnp.array([jnp.nan, jnp.inf, -jnp.inf, 1e30, -1e30, 0.3, -1.0, 1.0], jnp.float32)
+    n, steps = 256, 100
+
+    @jax.jit
+    def run(key):
+        k0, k1, k2 = jax.random.split(key, 3)
+        _, s = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(k0, n), p)
+        # Start at the envelope's corners: ground, ceiling, stall, vertical.
+        e = s.env_state.aircraft
+        corner = jax.random.randint(k2, (n,), 0, 4)
+        e = e.replace(z=jnp.where(corner == 0, 60.0, jnp.where(corner == 1, 15_000.0, e.z)),
+                      v=jnp.where(corner == 2, 1.0, e.v), pitch=jnp.where(corner == 3, 90.0, e.pitch))
+        s = s.replace(env_state=s.env_state.replace(aircraft=e))
+        acts = specials[jax.random.randint(k1, (steps, n, 4), 0, len(specials))]
+
+        def body(s, a):
+            ts = jax.vmap(env.step, in_axes=(None, 0, 0, None))(jax.random.key(0), s, a, p)
+            ok = (jnp.isfinite(ts.obs).all(), jnp.isfinite(ts.reward).all())
+            return ts.state, (*ok, ts.info["invalid_action"].sum())
+
+        _, (obs_ok, rew_ok, counted) = jax.lax.scan(body, s, acts)
+        return obs_ok.all(), rew_ok.all(), counted.sum(), jnp.sum(~jnp.isfinite(acts))
+
+    obs_ok, rew_ok, counted, expected = run(jax.random.key(3))
+    assert bool(obs_ok) and bool(rew_ok)
+    assert int(counted) == int(expected) > 0
+
+
+def test_determinism_jitted_vs_eager():
+    env, p = jaxrl_ag.make("aircraft")
+    key = jax.random.key(11)
+    obs, s = env.reset(key, p)
+    acts = jax.random.uniform(jax.random.key(12), (30, 4), minval=-1, maxval=1)
+    eager = []
+    for t in range(30):
+        ts = env.step(jax.random.fold_in(key, t), s, acts[t], p)
+        s = ts.state
+        eager.append(ts.obs)
+
+    @jax.jit
+    def jitted(key):
+        _, s = env.reset(key, p)
+        return jax.lax.scan(lambda s, t: (lambda ts: (ts.state, ts.obs))(
+            env.step(jax.random.fold_in(key, t), s, acts[t], p)), s, jnp.arange(30))[1]
+
+    np.testing.assert_array_equal(np.stack(eager), np.asarray(jitted(key)))
+    np.testing.assert_array_equal(np.asarray(jitted(key)), np.asarray(jitted(key)))
+    assert not np.array_equal(np.asarray(jitted(jax.random.key(13))), np.asarray(jitted(key)))
+
+
+def test_gradients_flow_through_a_rollout():
+    s0 = sc.scenario_state("turning_target", P)
+    env = AircraftEnv()
+
+    def total(seq):
+        def body(s, a):
+            ts = env.step(jax.random.key(0), s, a, P)
+            return ts.state, -ts.reward
+
+        return jax.lax.scan(body, s0, seq)[1].sum()
+
+    g = jax.grad(total)(jnp.zeros((5, 4)))
+    assert np.all(np.isfinite(np.asarray(g))) and float(jnp.abs(g).max()) > 0
+
+
+def test_params_validated():
+    with pytest.raises(ValueError, match="mass"):
+        jaxrl_ag.make("aircraft", mass=-1.0)
+    with pytest.raises(ValueError, match="n_min"):
+        jaxrl_ag.make("aircraft", n_min=2.0)
+    with pytest.raises(ValueError, match="max_steps"):
+        jaxrl_ag.make("aircraft", max_steps=0)
+    with pytest.raises(ValueError, match="unknown aircraft scenario"):
+        sc.get("nope")
+
+
+# ------------------------------------------------------------------------------------------- reference controllers
+def test_pursuit_captures_every_scenario():
+    from jaxrl_ag.algos.baselines import aircraft_pursuit
+
+    env = AircraftEnv()
+    names, s0 = sc.scenario_batch(P)
+
+    def run(s):
+        def body(c, _):
+            s, done = c
+            ts = env.step(jax.random.key(0), s, aircraft_pursuit(P, s, jax.random.key(0)), P)
+            return (ts.state, done | ts.terminated), ts.info["captured"] & ~done
+
+        return jax.lax.scan(body, (s, jnp.zeros((), bool)), None, 300)[1].any()
+
+    captured = np.asarray(jax.jit(jax.vmap(run))(s0))
+    assert captured.all(), [n for n, c in zip(names, captured, strict=True) if not c]
