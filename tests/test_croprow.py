@@ -147,20 +147,47 @@ COMMANDS = np.array([[1.0, 0.0], [0.55, 0.0], [0.5, 0.5], [0.5, -0.9], [1.0, 0.9
 
 
 @pytest.fixture(scope="module")
-def wheeled_runs():
-    """40 control steps (4 s) of the MJX wheeled robot on flat ground under each constant command."""
+def wheeled():
+    """The MJX wheeled env (GT obs), one compiled batched rollout: run(params, actions (B, T, 2), key)."""
+    env = CropRow(gt=True, planar=False)
 
     @jax.jit
-    def run(cmd):
-        s0 = R.init_state(jnp.float32(0), jnp.float32(0), jnp.float32(0), False)
+    def run(params, actions, key):
+        def one(acts, k):
+            _, s0 = env.reset(k, params)
 
-        def body(s, _):
-            s = R.step(s, cmd[0], cmd[1], jnp.float32(0.05), False)
-            return s, (s.v, s.w, s.v_cmd, s.pitch, s.roll, s.z)
+            def body(s, x):
+                a, kk = x
+                ts = env.step(kk, s, a, params)
+                rb = ts.state.robot
+                ok = jnp.all(jnp.isfinite(ts.obs)) & jnp.isfinite(ts.reward)
+                return ts.state, (rb.v, rb.w, rb.v_cmd, rb.pitch, rb.roll, rb.z, ok.astype(jnp.float32))
 
-        return jax.lax.scan(body, s0, None, length=40)[1]
+            return jax.lax.scan(body, s0, (acts, jax.random.split(k, acts.shape[0])))[1]
 
-    return np.asarray(jax.vmap(run)(jnp.asarray(COMMANDS)))  # (6 quantities, n_cmd, 40) after stacking
+        return jnp.stack(jax.vmap(one)(actions, jax.random.split(key, actions.shape[0])))
+
+    return env, run
+
+
+@pytest.fixture(scope="module")
+def wheeled_runs(wheeled):
+    """40 control steps (4 s) on flat ground from rest, heading along the row, under each constant command."""
+    env, run = wheeled
+    p = env.default_params.replace(soil_rms_slope_max_deg=0.0, y0_max=0.0, yaw0_max=0.0)
+    a = np.stack([2 * (COMMANDS[:, 0] - 0.1) / 0.9 - 1, COMMANDS[:, 1] / 0.9], 1)  # inverse of env.command
+    return np.asarray(run(p, jnp.asarray(np.repeat(a[:, None], 40, 1), jnp.float32), jax.random.key(0)))
+
+
+def test_wheeled_no_nan_on_rough_ground(wheeled):
+    """Random, out-of-range, NaN and inf actions on the roughest soil (5 deg RMS slope): finite obs/reward."""
+    env, run = wheeled
+    p = env.default_params.replace(soil_rms_slope_max_deg=5.0)
+    acts = jax.random.uniform(jax.random.key(1), (len(COMMANDS), 40, 2), minval=-3, maxval=3)
+    acts = acts.at[:, 3].set(jnp.nan).at[:, 5, 0].set(jnp.inf).at[:, 7, 1].set(-1e30)
+    out = np.asarray(run(p, acts, jax.random.key(2)))
+    assert out[6].min() == 1.0
+    assert np.isfinite(out).all()
 
 
 def test_straight_drive_reaches_commanded_speed_through_lag(wheeled_runs):
@@ -213,49 +240,51 @@ def planar_gt():
     return env, env.default_params
 
 
-def _drive(env, params, key, policy, steps):
-    @jax.jit
-    def run(key):
+def _drive(env, params, key, steps, const, gains):
+    """Roll out a = clip(const + gains . (heading error, distance error)); stops updating once terminated."""
+
+    def run(params, key, const, gains):
         obs, s = env.reset(key, params)
 
         def body(c, k):
             s, obs, done = c
-            ts = env.step(k, s, policy(obs), params)
-            keep = lambda new, old: jax.tree.map(lambda a, b: jnp.where(done, b, a), new, old)  # noqa: E731
-            return (keep(ts.state, s), ts.obs, done | ts.terminated), (ts.reward, ts.terminated, ts.info, done)
+            a = jnp.clip(const + jnp.stack([0.0, gains[0] * obs[2] + gains[1] * obs[3]]), -1, 1)
+            ts = env.step(k, s, a, params)
+            keep = lambda new, old: jax.tree.map(lambda u, w: jnp.where(done, w, u), new, old)  # noqa: E731
+            return (keep(ts.state, s), ts.obs, done | ts.terminated), (ts.reward, ts.terminated, ts.info)
 
         return jax.lax.scan(body, (s, obs, jnp.zeros((), bool)), jax.random.split(key, steps))[1]
 
-    return run(key)
+    return jax.jit(jax.vmap(run, in_axes=(0, None, 0, 0)))(params, key, const, gains)
 
 
 def test_reward_is_eq_3_10_and_collision_causes(planar_gt):
     env, p = planar_gt
-    # straight ahead at full speed: no collision, reward = exp(-(1-v)^2/0.1) / (1 + exp(2 w^2))
+    # one step ahead: no collision, reward = exp(-(1 - v)^2 / 0.1) / (1 + exp(2 w^2)) on the measured v, w
     obs, s = env.reset(jax.random.key(3), p)
     ts = env.step(jax.random.key(4), s, jnp.array([1.0, 0.3]), p)
     v, w = float(ts.obs[0]), float(ts.obs[1])
     ref = math.exp(-((1.0 - v) ** 2) / 0.1) / (1 + math.exp(2.0 * w * w))
     np.testing.assert_allclose(float(ts.reward), ref, rtol=1e-5)
     assert not bool(ts.info["collision"])
-    # each cause, provoked alone
-    hard_left = lambda o: jnp.array([1.0, 1.0])  # noqa: E731
+    # each cause provoked alone: (params, constant action)
     cases = {
-        "contact": (p, hard_left),
-        "lateral": (p.replace(d_max=0.05), hard_left),
-        "tilt": (p.replace(tilt_max=1e-4, soil_rms_slope_max_deg=4.0), lambda o: jnp.array([0.0, 0.0])),
-        "stall": (p.replace(stall_v=5.0), lambda o: jnp.array([0.0, 0.0])),
+        "contact": (p, [1.0, 1.0]),
+        "lateral": (p.replace(d_max=0.05), [1.0, 1.0]),
+        "tilt": (p.replace(tilt_max=1e-4, soil_rms_slope_max_deg=4.0), [0.0, 0.0]),
+        "stall": (p.replace(stall_v=5.0), [0.0, 0.0]),
     }
-    for cause, (pp, policy) in cases.items():
-        r, term, info, done_before = _drive(env, pp, jax.random.key(5), policy, 60)
-        term, codes = np.asarray(term), np.asarray(info["collision_cause"])
-        assert term.any(), cause
-        k = int(np.argmax(term))
-        assert CAUSES[codes[k]] == cause, (cause, CAUSES[codes[k]])
-        # collision step reward: eq. 3.10 with lambda_c = 50 -> below exp(-50)
-        assert float(np.asarray(r)[k]) < 1e-20
+    stacked = jax.tree.map(lambda *xs: jnp.stack([jnp.asarray(x) for x in xs]), *[c[0] for c in cases.values()])
+    const = jnp.asarray([c[1] for c in cases.values()], jnp.float32)
+    r, term, info = _drive(env, stacked, jax.random.key(5), 60, const, jnp.zeros((len(cases), 2)))
+    term, codes, r = np.asarray(term), np.asarray(info["collision_cause"]), np.asarray(r)
+    for i, cause in enumerate(cases):
+        assert term[i].any(), cause
+        k = int(np.argmax(term[i]))
+        assert CAUSES[codes[i, k]] == cause, (cause, CAUSES[codes[i, k]])
+        assert r[i, k] < 1e-20  # collision step: eq. 3.10 with lambda_c = 50 -> below exp(-50)
         if cause == "stall":
-            assert k == int(pp.stall_steps) - 1
+            assert k == int(p.stall_steps) - 1
 
 
 def test_episode_start_and_completion_info(planar_gt):
@@ -263,54 +292,36 @@ def test_episode_start_and_completion_info(planar_gt):
     x0 = np.asarray(jax.vmap(lambda k: env.reset(k, p)[1].x0)(jax.random.split(jax.random.key(0), 500)))
     assert x0.min() >= 0 and x0.max() <= 4.0 and x0.std() > 1.0
     short = CropRow(gt=True, planar=True, row_length=10.0)
-    pid = lambda o: jnp.array([1.0, jnp.clip(-3.0 * o[3] - 1.5 * o[2], -1, 1)])  # noqa: E731
-    r, term, info, _ = _drive(short, p, jax.random.key(1), pid, 200)
-    term = np.asarray(term)
+    batched = jax.tree.map(lambda a: jnp.asarray(a)[None], p)
+    r, term, info = _drive(short, batched, jax.random.key(1), 200, jnp.array([[1.0, 0.0]]), jnp.array([[-1.5, -3.0]]))
+    term = np.asarray(term)[0]
     k = int(np.argmax(term))
-    assert term.any() and bool(np.asarray(info["completion"])[k]) and not bool(np.asarray(info["collision"])[k])
-    np.testing.assert_allclose(float(info["distance"][k]), 10.0 - float(env.reset(jax.random.key(1), p)[1].x0),
-                               atol=0.15)
+    assert term.any() and bool(np.asarray(info["completion"])[0, k]) and not bool(np.asarray(info["collision"])[0, k])
+    x0 = float(short.reset(jax.random.key(1), p)[1].x0)
+    np.testing.assert_allclose(float(info["distance"][0, k]), 10.0 - x0, atol=0.15)
 
 
-def test_wheeled_lidar_env_no_nan_on_rough_ground_and_export():
-    """Random and invalid actions on the steepest soil: finite obs/reward; to_mjcf(state) rebuilds the scan."""
-    env = CropRow(gt=False, planar=False, lidar_mode="sparse")
-    p = env.default_params.replace(soil_rms_slope_max_deg=5.0)
-    batch, steps = 8, 20
-
-    @jax.jit
-    def run(key):
-        _, s = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(key, batch), p)
-        acts = jax.random.uniform(key, (steps, batch, 2), minval=-3, maxval=3)
-        acts = acts.at[3].set(jnp.nan).at[5, :, 0].set(jnp.inf)
-
-        def body(s, x):
-            a, k = x
-            ts = jax.vmap(env.step, in_axes=(0, 0, 0, None))(jax.random.split(k, batch), s, a, p)
-            return ts.state, (jnp.all(jnp.isfinite(ts.obs)), jnp.all(jnp.isfinite(ts.reward)))
-
-        return jax.lax.scan(body, s, (acts, jax.random.split(key, steps)))
-
-    s, (obs_ok, rew_ok) = run(jax.random.key(0))
-    assert bool(obs_ok.all()) and bool(rew_ok.all())
-    one = jax.tree.map(lambda a: a[0], s)
-    m = M.scene_model(env.to_mjcf(one))
-    assert m.ngeom == int(np.asarray(one.field.valid).sum()) + 1 + 5  # stalks + ground + chassis + 4 wheels
-    d = mujoco.MjData(m)
-    mujoco.mj_forward(m, d)
-    x, y, z, yaw, pitch, roll = env.pose(one)
-    rot = L.rotation(yaw, pitch, roll)
-    o, dirs = L.beam_rays(jnp.stack([x, y, z]), rot, jnp.asarray(M.LIDAR_MOUNT, jnp.float32),
-                          jnp.asarray(L.beam_angles()))
-    ranges = np.asarray(env.scan(one, p))
-    gid = np.zeros(L.N_BEAMS, np.int32)
-    dist = np.zeros(L.N_BEAMS)
-    mujoco.mj_multiRay(m, d, np.asarray(o, np.float64), np.asarray(dirs, np.float64).reshape(-1),
-                       np.array([1, 0, 1, 0, 0, 0], np.uint8), 1, -1, gid, dist, None, L.N_BEAMS, L.RANGE_MAX)
-    ref = np.where((dist >= 0) & (dist < L.RANGE_MAX), dist, L.RANGE_MAX)
-    np.testing.assert_allclose(ranges, ref, atol=1e-4)
-    # the site "lidar" of the exported robot sits where the LiDAR origin is
-    np.testing.assert_allclose(d.site("lidar").xpos, np.asarray(o), atol=1e-5)
+def test_to_mjcf_state_rebuilds_the_scan():
+    """to_mjcf(state) on a rough field: MuJoCo's ray caster on it reproduces the env's own scan."""
+    env = CropRow(gt=False, planar=True, lidar_mode="sparse")
+    p = env.default_params.replace(soil_rms_slope_max_deg=5.0, yaw0_max=0.3)
+    for seed in range(3):
+        obs, one = env.reset(jax.random.key(seed), p)
+        m = M.scene_model(env.to_mjcf(one))
+        assert m.ngeom == int(np.asarray(one.field.valid).sum()) + 1 + 5  # stalks + ground + chassis + wheels
+        d = mujoco.MjData(m)
+        mujoco.mj_forward(m, d)
+        x, y, z, yaw, pitch, roll = env.pose(one)
+        o, dirs = L.beam_rays(jnp.stack([x, y, z]), L.rotation(yaw, pitch, roll),
+                              jnp.asarray(M.LIDAR_MOUNT, jnp.float32), jnp.asarray(L.beam_angles()))
+        gid = np.zeros(L.N_BEAMS, np.int32)
+        dist = np.zeros(L.N_BEAMS)
+        mujoco.mj_multiRay(m, d, np.asarray(o, np.float64), np.asarray(dirs, np.float64).reshape(-1),
+                           np.array([1, 0, 1, 0, 0, 0], np.uint8), 1, -1, gid, dist, None, L.N_BEAMS, L.RANGE_MAX)
+        ref = np.where((dist >= 0) & (dist < L.RANGE_MAX), dist, L.RANGE_MAX)
+        np.testing.assert_allclose(np.asarray(obs) * L.RANGE_MAX, ref, atol=1e-4)
+        assert (ref < L.RANGE_MAX).mean() > 0.3  # the rows are in view
+        np.testing.assert_allclose(d.site("lidar").xpos, np.asarray(o), atol=1e-5)  # exported sensor = origin
 
 
 def test_params_validated():
