@@ -333,3 +333,43 @@ def test_params_validated():
         jaxrl_ag.make("croprow-gt", spacing_min=1.2)
     with pytest.raises(ValueError, match="lidar_mode"):
         CropRow(lidar_mode="fast")
+
+
+# --- references ---------------------------------------------------------------------------------------------
+
+
+def test_lidar_row_lines_estimate_the_true_errors():
+    """The LiDAR PID's row-line fit recovers the true distance/heading error of random lane poses."""
+    from jaxrl_ag.algos.croprow_pid import PIDGains, row_lines
+
+    env = CropRow(gt=False, planar=True, lidar_mode="sparse")
+    p = env.default_params.replace(y0_max=0.12, yaw0_max=0.2)
+    obs, s = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(jax.random.key(7), 64), p)
+    d, th = jax.vmap(lambda o: row_lines(PIDGains(), o))(obs)
+    err_d = np.abs(np.asarray(d) - np.asarray(s.robot.y))
+    err_th = np.abs(np.asarray(th) - np.asarray(s.robot.yaw))
+    assert np.median(err_d) < 0.02 and err_d.max() < 0.08, (np.median(err_d), err_d.max())
+    # heading: a few poses near the row's start (x0 < 1 m: no stalks behind) fit worse
+    assert np.median(err_th) < 0.02 and np.quantile(err_th, 0.9) < 0.05, (np.median(err_th), err_th.max())
+
+
+def test_gt_pid_completes_short_rows(planar_gt):
+    from jaxrl_ag.algos.croprow_pid import PIDGains, gt_pid
+
+    env = CropRow(gt=True, planar=True, row_length=15.0)
+    p = env.default_params
+    g = PIDGains()
+
+    @jax.jit
+    def run(key):
+        obs, s = env.reset(key, p)
+
+        def body(c, k):
+            s, obs, done, comp = c
+            ts = env.step(k, s, gt_pid(g, obs, k), p)
+            return (ts.state, ts.obs, done | ts.terminated, comp | (ts.info["completion"] & ~done)), None
+
+        return jax.lax.scan(body, (s, obs, False, False), jax.random.split(key, 200))[0][3]
+
+    comp = np.asarray(jax.vmap(run)(jax.random.split(jax.random.key(99), 32)))
+    assert comp.all()
