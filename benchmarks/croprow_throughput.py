@@ -1,0 +1,254 @@
+"""Crop-row benchmark: env steps/s with the 1081-beam LiDAR, LiDAR rays/s, mjx.ray comparison, compile time,
+and the PID references' completion over held-out 120 m fields (issue 3, "Must show").
+
+    python benchmarks/croprow_throughput.py --out benchmarks/results            # full (GPU)
+    python benchmarks/croprow_throughput.py --smoke --out /tmp/croprow_smoke    # tiny sizes, CPU < ~90 s
+
+Measures, in one process on one device:
+1. env steps/s of `AutoReset(CropRow(gt=False))` (LiDAR observation) under uniform random actions, vmap over
+   envs + `lax.scan` over steps, for the wheeled MJX robot and the planar base, LiDAR kernels "dense" and
+   "sparse", at 1024, 8192 and 32768 envs (a config that runs out of memory is recorded as such);
+2. the LiDAR alone (`env.scan` on a batch of states) in rays/s (beams x envs / s);
+3. the same env with the LiDAR done by `mjx.ray` against the 4 x `window` nearest stalks as capsules
+   (plus the ground plane) at smaller batches, to show what the fast path buys;
+4. compile time of reset + step (first call of the jitted reset and of the jitted step, wheeled);
+5. GT-PID (`croprow-gt`) and LiDAR-PID (`croprow`) completion and mean distance over 100 held-out fields
+   (keys 10_000..10_099) of 120 m, wheeled and planar.
+Writes `croprow_<tag>.json` and `croprow_<tag>.md` to `--out` (tag = device kind, or `--tag`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import sys
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxrl_ag.core import AutoReset
+from jaxrl_ag.envs.croprow import lidar as L
+from jaxrl_ag.envs.croprow import mjcf as M
+from jaxrl_ag.envs.croprow.env import CropRow
+
+
+def _block(x):
+    return jax.block_until_ready(x)
+
+
+def env_throughput(env, n_envs: int, steps: int, repeats: int = 3) -> dict:
+    """Env steps/s of AutoReset(env) with random actions; compile timed apart."""
+    wrapped = AutoReset(env)
+    p = env.default_params
+
+    @jax.jit
+    def init(key):
+        return jax.vmap(wrapped.reset, in_axes=(0, None))(jax.random.split(key, n_envs), p)[1]
+
+    @jax.jit
+    def run(state, key):
+        def body(s, k):
+            ka, ks = jax.random.split(k)
+            a = jax.random.uniform(ka, (n_envs, 2), minval=-1.0, maxval=1.0)
+            ts = jax.vmap(wrapped.step, in_axes=(0, 0, 0, None))(jax.random.split(ks, n_envs), s, a, p)
+            return ts.state, ts.reward.sum()
+        s, r = jax.lax.scan(body, state, jax.random.split(key, steps))
+        return s, r.sum()
+
+    t0 = time.perf_counter()
+    state = _block(init(jax.random.key(0)))
+    t_reset = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    state, _ = _block(run(state, jax.random.key(1)))
+    t_first = time.perf_counter() - t0
+    best = float("inf")
+    for i in range(repeats):
+        t0 = time.perf_counter()
+        state, _ = _block(run(state, jax.random.key(2 + i)))
+        best = min(best, time.perf_counter() - t0)
+    return {"n_envs": n_envs, "steps": steps, "run_s": best, "steps_per_s": n_envs * steps / best,
+            "ms_per_step": 1e3 * best / steps, "first_call_s": t_first, "reset_first_call_s": t_reset}
+
+
+def lidar_throughput(env, n_envs: int, repeats: int = 5) -> dict:
+    p = env.default_params
+    _, states = jax.jit(jax.vmap(env.reset, in_axes=(0, None)))(jax.random.split(jax.random.key(0), n_envs), p)
+    scan = jax.jit(jax.vmap(lambda s: env.scan(s, p)))
+    _block(scan(states))
+    best = float("inf")
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        _block(scan(states))
+        best = min(best, time.perf_counter() - t0)
+    return {"n_envs": n_envs, "scan_ms": 1e3 * best, "rays_per_s": n_envs * L.N_BEAMS / best}
+
+
+class CropRowMJXRay(CropRow):
+    """The same env with the LiDAR cast by `mjx.ray`: the 4 x window nearest stalks as capsules in an MJX
+    model (positions and sizes written per env into Data / Model), plus the ground plane."""
+
+    def __init__(self, **kw):
+        super().__init__(**kw)
+        import mujoco
+        from mujoco import mjx
+
+        n = 4 * self.window
+        geoms = "".join('<body mocap="true" pos="0 0 -10"><geom type="capsule" size="0.01 0.5" '
+                        'contype="0" conaffinity="0" rgba="0 1 0 1"/></body>' for _ in range(n))
+        xml = ('<mujoco><asset><material name="m"/></asset><worldbody>'
+               '<geom type="plane" size="500 500 1" contype="0" conaffinity="0"/>' + geoms + "</worldbody></mujoco>")
+        self._m = mujoco.MjModel.from_xml_string(xml)
+        with jax.ensure_compile_time_eval():
+            self._mx = mjx.put_model(self._m)
+            self._d = mjx.make_data(self._mx)
+
+    def scan(self, s, params, key=None):
+        from mujoco import mjx
+
+        x, y, z, yaw, pitch, roll = self.pose(s)
+        rot = L.rotation(yaw, pitch, roll)
+        origin, dirs = L.beam_rays(jnp.stack([x, y, z]), rot, jnp.asarray(M.LIDAR_MOUNT, jnp.float32),
+                                   jnp.asarray(self._angles))
+        cx, cy, cr, ch, cv = L.window(s.field, origin[0], self.window, L.RANGE_MAX + 0.1)
+        pos = jnp.stack([cx, cy, jnp.where(cv, ch / 2, -100.0)], -1)
+        size = jnp.stack([cr, jnp.maximum(ch / 2 - cr, 1e-3), jnp.zeros_like(cr)], -1)
+        mx = self._mx.replace(geom_size=self._mx.geom_size.at[1:].set(size))
+        xmat = jnp.broadcast_to(jnp.eye(3), (self._m.ngeom, 3, 3))
+        d = self._d.replace(geom_xpos=jnp.concatenate([jnp.zeros((1, 3)), pos]), geom_xmat=xmat)
+        dist, _ = jax.vmap(mjx.ray, in_axes=(None, None, None, 0))(mx, d, origin, dirs)
+        return jnp.where((dist >= 0) & (dist < L.RANGE_MAX), dist, L.RANGE_MAX).astype(jnp.float32)
+
+
+def pid_completion(gt: bool, planar: bool, n_fields: int, steps: int, lidar_mode: str = "dense") -> dict:
+    from jaxrl_ag.algos.croprow_pid import PIDGains, gt_pid, lidar_pid
+
+    env = CropRow(gt=gt, planar=planar, lidar_mode=lidar_mode)
+    p = env.default_params
+    g = PIDGains()
+    policy = gt_pid if gt else lidar_pid
+
+    def one(k):
+        obs, s = env.reset(k, p)
+
+        def body(c, kk):
+            s, obs, done, dist, comp, cause = c
+            ts = env.step(kk, s, policy(g, obs, kk), p)
+            dist = jnp.where(done, dist, ts.info["distance"])
+            comp = jnp.where(done, comp, ts.info["completion"])
+            cause = jnp.where(done, cause, ts.info["collision_cause"])
+            return (ts.state, ts.obs, done | ts.terminated, dist, comp, cause), None
+
+        c, _ = jax.lax.scan(body, (s, obs, jnp.zeros((), bool), 0.0, jnp.zeros((), bool), 0),
+                            jax.random.split(k, steps))
+        return c[3], c[4], c[5]
+
+    keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.key(10_000), i))(jnp.arange(n_fields))
+    t0 = time.perf_counter()
+    dist, comp, cause = (np.asarray(a) for a in jax.jit(jax.vmap(one))(keys))
+    return {"env": "croprow-gt" if gt else "croprow", "planar": planar, "fields": n_fields, "steps": steps,
+            "completion_rate": float(comp.mean()), "mean_distance_m": float(dist.mean()),
+            "causes": {c: int((cause == i).sum()) for i, c in enumerate(("none", "lateral", "tilt", "stall",
+                                                                          "contact"))},
+            "wall_s": time.perf_counter() - t0}
+
+
+def _safe(fn, *a, **kw):
+    try:
+        return fn(*a, **kw)
+    except Exception as e:  # out of memory etc.: record and go on
+        msg = str(e).splitlines()[0][:200]
+        print(f"  failed: {type(e).__name__}: {msg}", flush=True)
+        return {"error": f"{type(e).__name__}: {msg}"}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--smoke", action="store_true", help="tiny sizes (CPU check of the script)")
+    ap.add_argument("--out", type=Path, default=Path(__file__).resolve().parent / "results")
+    ap.add_argument("--tag", default=None)
+    args = ap.parse_args(argv)
+    dev = jax.devices()[0]
+    tag = args.tag or re.sub(r"[^A-Za-z0-9]+", "_", getattr(dev, "device_kind", dev.platform)).strip("_")
+    if args.smoke:
+        tag += "_smoke"
+        sizes, steps, lidar_sizes, ray_sizes = [8], 3, [8], [4]
+        env_cfgs = [(False, "sparse")]
+        pid_cfgs = [(True, True, 4, 60)]
+    else:
+        sizes, steps, lidar_sizes, ray_sizes = [1024, 8192, 32768], 20, [8192, 32768], [256, 1024, 4096]
+        env_cfgs = [(False, "dense"), (False, "sparse"), (True, "dense"), (True, "sparse")]
+        pid_cfgs = [(True, False, 100, 3000), (False, False, 100, 3000), (True, True, 100, 3000),
+                    (False, True, 100, 3000)]
+    args.out.mkdir(parents=True, exist_ok=True)
+    res = {"device": str(dev.device_kind if hasattr(dev, "device_kind") else dev), "jax": jax.__version__,
+           "env": [], "lidar": [], "mjx_ray_env": [], "pid": []}
+    out_json = args.out / f"croprow_{tag}.json"
+
+    def save():
+        out_json.write_text(json.dumps(res, indent=1))
+
+    t_all = time.perf_counter()
+    for planar, mode in env_cfgs:
+        for n in sizes:
+            print(f"env planar={planar} lidar={mode} n_envs={n}", flush=True)
+            r = _safe(env_throughput, CropRow(planar=planar, lidar_mode=mode), n, steps)
+            res["env"].append({"planar": planar, "lidar_mode": mode, "n_envs": n, **r})
+            print("  ", r, flush=True)
+            save()
+    for mode in ("dense", "sparse") if not args.smoke else ("sparse",):
+        for n in lidar_sizes:
+            print(f"lidar alone {mode} n_envs={n}", flush=True)
+            r = _safe(lidar_throughput, CropRow(planar=True, lidar_mode=mode), n)
+            res["lidar"].append({"lidar_mode": mode, **r})
+            print("  ", r, flush=True)
+            save()
+    for planar in (True, False) if not args.smoke else (True,):
+        for n in ray_sizes:
+            print(f"env with mjx.ray LiDAR planar={planar} n_envs={n}", flush=True)
+            r = _safe(env_throughput, CropRowMJXRay(planar=planar), n, max(2, steps // 4), 2)
+            res["mjx_ray_env"].append({"planar": planar, **r})
+            print("  ", r, flush=True)
+            save()
+    for gt, planar, nf, st in pid_cfgs:
+        print(f"PID gt={gt} planar={planar} fields={nf}", flush=True)
+        r = _safe(pid_completion, gt, planar, nf, st)
+        res["pid"].append(r)
+        print("  ", r, flush=True)
+        save()
+    res["total_s"] = time.perf_counter() - t_all
+    save()
+    lines = [f"# croprow benchmark on {res['device']} (jax {res['jax']})", "",
+             "| robot | lidar | envs | env steps/s | ms/step | first call (compile+run) s |",
+             "|---|---|---|---|---|---|"]
+    for e in res["env"]:
+        if "error" in e:
+            lines.append(f"| {'planar' if e['planar'] else 'wheeled'} | {e['lidar_mode']} | {e['n_envs']} | "
+                         f"{e['error'][:60]} | | |")
+        else:
+            lines.append(f"| {'planar' if e['planar'] else 'wheeled'} | {e['lidar_mode']} | {e['n_envs']} | "
+                         f"{e['steps_per_s']:.3g} | {e['ms_per_step']:.3g} | {e['first_call_s']:.1f} |")
+    lines += ["", "| LiDAR alone | envs | ms per batch of scans | rays/s |", "|---|---|---|---|"]
+    for e in res["lidar"]:
+        lines.append(f"| {e['lidar_mode']} | {e['n_envs']} | {e.get('scan_ms', float('nan')):.3g} | "
+                     f"{e.get('rays_per_s', float('nan')):.3g} |")
+    lines += ["", "| env with mjx.ray LiDAR (capsules) | envs | env steps/s | ms/step |", "|---|---|---|---|"]
+    for e in res["mjx_ray_env"]:
+        lines.append(f"| {'planar' if e['planar'] else 'wheeled'} | {e['n_envs']} | "
+                     f"{e.get('steps_per_s', float('nan')):.3g} | {e.get('ms_per_step', float('nan')):.3g} |")
+    lines += ["", "| reference | robot | fields | completion | mean distance m | causes |", "|---|---|---|---|---|---|"]
+    for e in res["pid"]:
+        if "error" not in e:
+            lines.append(f"| {e['env']} pid | {'planar' if e['planar'] else 'wheeled'} | {e['fields']} | "
+                         f"{e['completion_rate']:.2f} | {e['mean_distance_m']:.1f} | {e['causes']} |")
+    (args.out / f"croprow_{tag}.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+    print(f"wrote {out_json} ({res['total_s']:.0f} s)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
