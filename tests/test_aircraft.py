@@ -1,6 +1,7 @@
 """The aircraft simulator: dynamics vs an independent float64 NumPy reference, Table 1 physics sanity, the
 pilot-model reward and terminations, fuzz and determinism, and the reference controllers' captures."""
 
+import dataclasses
 import math
 
 import chex
@@ -382,3 +383,31 @@ def test_pursuit_captures_every_scenario():
 
     captured = np.asarray(jax.jit(jax.vmap(run))(s0))
     assert captured.all(), [n for n, c in zip(names, captured, strict=True) if not c]
+
+
+def test_mpc_reference_captures_close_scenarios_and_uses_cost_to_go():
+    from jaxrl_ag.algos.baselines import aircraft_cost_to_go, aircraft_mpc, aircraft_pursuit_plan
+
+    env = AircraftEnv()
+    mppi = aircraft_mpc(env, P, num_samples=32, iterations=1)
+    names, s0 = sc.scenario_batch(P, ("close_behind", "turning_target"))
+
+    def run(s, key):
+        def body(c, k):
+            s, plan, done = c
+            a, plan = mppi.act(P, (s, plan), k)
+            ts = env.step(k, s, a, P)
+            return (ts.state, plan, done | ts.terminated), ts.info["captured"] & ~done
+
+        init = (s, aircraft_pursuit_plan(env, P, s, mppi.horizon), jnp.zeros((), bool))
+        return jax.lax.scan(body, init, jax.random.split(key, 60))[1].any()
+
+    captured = np.asarray(jax.jit(jax.vmap(run))(s0, jax.random.split(jax.random.key(0), 2)))
+    assert captured.all(), captured
+    # The terminal cost is added to a rollout that has not ended, and only then.
+    s = sc.scenario_state("large_distance_ahead", P)
+    seq = jnp.zeros((mppi.horizon, 4))
+    with_tc = float(mppi.rollout_cost(P, s, seq, jax.random.key(0)))
+    without = float(dataclasses.replace(mppi, terminal_cost=None).rollout_cost(P, s, seq, jax.random.key(0)))
+    final = jax.lax.scan(lambda s, a: (env.step(jax.random.key(0), s, a, P).state, None), s, seq)[0]
+    np.testing.assert_allclose(with_tc - without, float(aircraft_cost_to_go(P)(final)), rtol=1e-4)
