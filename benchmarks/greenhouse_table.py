@@ -164,12 +164,15 @@ def main() -> None:
     ap.add_argument("--smoke", action="store_true", help="3-day season, small MPC")
     ap.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results"))
     ap.add_argument("--tag", default=None)
+    ap.add_argument("--unroll", choices=["auto", "0", "1"], default="auto",
+                    help="unroll the sub-step and RK4-stage loops (auto: on GPU/TPU; fewer, larger kernels there)")
     args = ap.parse_args()
+    unroll = jax.default_backend() != "cpu" if args.unroll == "auto" else args.unroll == "1"
 
     import jaxrl_ag
     from jaxrl_ag.algos.baselines import GREENHOUSE_VARIANTS
 
-    env, params = jaxrl_ag.make("greenhouse")
+    env, params = jaxrl_ag.make("greenhouse", unroll=unroll)
     steps = 72 if args.smoke else int(params.max_steps)
     if args.smoke:
         args.mpc_iters, args.mpc_horizon, args.seeds = 3, 6, 2

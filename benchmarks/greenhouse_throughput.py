@@ -99,11 +99,14 @@ def main() -> None:
     ap.add_argument("--smoke", action="store_true")
     ap.add_argument("--out", default=os.path.join(HERE, "results"))
     ap.add_argument("--tag", default=None)
+    ap.add_argument("--unroll", choices=["auto", "0", "1"], default="auto",
+                    help="unroll the sub-step and RK4-stage loops (auto: on GPU/TPU; fewer, larger kernels there)")
     args = ap.parse_args()
+    unroll = jax.default_backend() != "cpu" if args.unroll == "auto" else args.unroll == "1"
 
     import jaxrl_ag
 
-    env, params = jaxrl_ag.make("greenhouse")
+    env, params = jaxrl_ag.make("greenhouse", unroll=unroll)
     base = env.unwrapped
     steps = args.steps or int(params.max_steps)
     if args.smoke:

@@ -29,9 +29,9 @@ def reference_rhs(y, u, w, P):
                                  + rpar * e1 * p.rho_flr_par * (1 - p.rho_can_par) * (1 - math.exp(-p.k2_par * lai)))
     par += p.lamp_umol_per_j * lamp_w * (1 - p.rho_can_par) * (1 - e1)
     jmax = lai * p.j25_leaf_max
-    ratio = min(p.j25_leaf_max / max(jmax, 1e-9), 1e6)
-    gamma = ratio * p.c_gamma * T + 20 * p.c_gamma * (1 - ratio)
-    cst = p.eta_co2_air_stom * ppm
+    ratio = min(p.j25_leaf_max / max(jmax, 1e-9), 1.0)  # young canopy: the leaf's compensation point
+    gamma = max(ratio * p.c_gamma * T + 20 * p.c_gamma * (1 - ratio), 1.0)
+    cst = p.eta_co2_air_stom * max(ppm, 0.0)
     tk = T + 273.15
     jpot = (jmax * math.exp(p.e_j * (tk - p.t25k) / (8.314 * tk * p.t25k))
             * (1 + math.exp((p.s_ent * p.t25k - p.h_deact) / (8.314 * p.t25k)))
@@ -39,8 +39,8 @@ def reference_rhs(y, u, w, P):
     ap = p.alpha * par
     j = (jpot + ap - math.sqrt(max((jpot + ap) ** 2 - 4 * p.theta * jpot * ap, 0.0))) / (2 * p.theta)
     ph = j * (cst - gamma) / (4 * (cst + 2 * gamma))
-    rph = ph * gamma / max(cst, 1e-3)
-    air_buf = p.m_ch2o * _sig(-5e-4 * (buf - p.c_buf_max)) * (ph - rph)
+    net = ph - ph * gamma / cst if cst >= gamma else ph  # below the compensation point: the gross (negative) rate
+    air_buf = p.m_ch2o * _sig(-5e-4 * (buf - p.c_buf_max)) * net
     g24 = 0.047 * t24 + 0.06
     h24 = _sig(1.1587 * (t24 - p.t_can24_min)) * _sig(-1.3904 * (t24 - p.t_can24_max))
     ht = _sig(0.869 * (T - p.t_can_min)) * _sig(-0.5793 * (T - p.t_can_max))

@@ -218,3 +218,24 @@ def test_weather_window_draws_match_per_time_draws():
         t = h0 * 3600.0 + 300.0 * jnp.arange(13, dtype=jnp.float32)
         np.testing.assert_array_equal(np.asarray(synthetic_weather(key, t, 240.0, WeatherParams(), window_days=1)),
                                       np.asarray(synthetic_weather(key, t, 240.0, WeatherParams())))
+
+
+def test_closed_cold_greenhouse_keeps_co2_positive():
+    """Vents shut (RH setpoint 100, T setpoint 10), no dosing, lamps on, young crop: CO2 falls towards the
+    compensation point and must stay there (the raw GreenLight net assimilation is unbounded below it)."""
+    env, params = jaxrl_ag.make("greenhouse")
+    a = jnp.array([300.0, 10.0, 100.0, 1.0])
+
+    @jax.jit
+    def run(key):
+        obs, s = env.reset(key, params)
+
+        def body(s, _):
+            ts = env.step(key, s, a, params)
+            return ts.state, ts.info["co2_ppm"]
+
+        return jax.lax.scan(body, s, None, length=14 * 24)[1]
+
+    ppm = np.asarray(run(jax.random.key(0)))
+    assert np.isfinite(ppm).all()
+    assert ppm.min() > 10.0 and ppm.max() < 2000.0

@@ -65,7 +65,7 @@ class CropParams:
     c_leaf_m: float = 3.47e-7
     c_stem_m: float = 1.47e-7
     # Potential growth rates [mg CH2O m^-2 s^-1]
-    rg_fruit: float = 0.25  # [C] (tomato 0.328), tuned so the recipe lands in Table III ranges (CALIBRATION.md)
+    rg_fruit: float = 0.20  # [C] (tomato 0.328), tuned so the recipe lands in Table III ranges (CALIBRATION.md)
     rg_leaf: float = 0.095
     rg_stem: float = 0.074
     # Buffer and temperature limits
@@ -120,10 +120,13 @@ def crop_rhs(t_can, co2_ppm, iglob, lamp_w, c_buf, c_leaf, c_stem, c_fruit, t_ca
 
     # Photosynthesis (createCropModel.m; Vanthoor 2011b eq. 10-19)
     j25_can_max = lai * p.j25_leaf_max
-    ratio = p.j25_leaf_max / jnp.maximum(j25_can_max, 1e-9)
-    ratio = jnp.minimum(ratio, 1e6)
-    gamma = ratio * p.c_gamma * t_can + 20.0 * p.c_gamma * (1.0 - ratio)  # ppm
-    co2_stom = p.eta_co2_air_stom * co2_ppm
+    # Vanthoor's canopy compensation point interpolates between the leaf value (LAI = 1) and 20 cGamma; for
+    # LAI < 1 the ratio exceeds 1 and Gamma turns negative at low temperature (e.g. -83 ppm at LAI 0.12,
+    # 12 degC), which makes P singular at co2Stom = -2 Gamma. Capping the ratio at 1 (a young canopy has the
+    # leaf's compensation point) keeps Gamma >= 0 and P bounded [U: our guard, GreenLight has none].
+    ratio = jnp.minimum(p.j25_leaf_max / jnp.maximum(j25_can_max, 1e-9), 1.0)
+    gamma = jnp.maximum(ratio * p.c_gamma * t_can + 20.0 * p.c_gamma * (1.0 - ratio), 1.0)  # ppm, >= 1
+    co2_stom = p.eta_co2_air_stom * jnp.maximum(co2_ppm, 0.0)
     tk = t_can + 273.15
     r = 8314.0
     j_pot = (
@@ -135,11 +138,15 @@ def crop_rhs(t_can, co2_ppm, iglob, lamp_w, c_buf, c_leaf, c_stem, c_fruit, t_ca
     a_par = p.alpha * par_can
     disc = jnp.maximum((j_pot + a_par) ** 2 - 4.0 * p.theta * j_pot * a_par, 0.0)
     j = (j_pot + a_par - jnp.sqrt(disc)) / (2.0 * p.theta)
-    co2_pos = jnp.maximum(co2_stom, 1e-3)
-    photo = j * (co2_stom - gamma) / (4.0 * (co2_stom + 2.0 * gamma))  # umol CO2 m^-2 s^-1
-    r_phot = photo * gamma / co2_pos
+    photo = j * (co2_stom - gamma) / (4.0 * (co2_stom + 2.0 * gamma))  # umol CO2 m^-2 s^-1 (denominator >= 8)
+    # Net assimilation P - Rphot with Rphot = P Gamma / co2Stom (createCropModel.m) equals
+    # J (co2Stom - Gamma)^2 / (4 co2Stom (co2Stom + 2 Gamma)): never negative and unbounded as co2Stom -> 0,
+    # so a closed greenhouse below the compensation point would keep absorbing CO2 and drive it negative.
+    # Below Gamma we take the gross rate P (< 0: net release, bounded by J/8) instead; identical above Gamma,
+    # continuous at Gamma [U: our guard].
+    net = jnp.where(co2_stom >= gamma, photo * (1.0 - gamma / jnp.maximum(co2_stom, gamma)), photo)
     h_air_buf = _sig(-5e-4 * (c_buf - p.c_buf_max))
-    mc_air_buf = p.m_ch2o * h_air_buf * (photo - r_phot)  # mg CH2O m^-2 s^-1
+    mc_air_buf = p.m_ch2o * h_air_buf * net  # mg CH2O m^-2 s^-1
 
     # Growth (eq. 20-30 of createCropModel.m)
     g_t24 = 0.047 * t_can24 + 0.06
