@@ -121,7 +121,6 @@ class CropRowState:
     field: F.Field
     x0: jax.Array  # m, start x
     stall: jax.Array  # int32, consecutive stalled steps
-    obs: jax.Array
 
 
 class CropRow(Env[CropRowState, CropRowParams]):
@@ -202,12 +201,8 @@ class CropRow(Env[CropRowState, CropRowParams]):
         y0 = jax.random.uniform(k_y, (), jnp.float32, -params.y0_max, params.y0_max)
         yaw0 = jax.random.uniform(k_yaw, (), jnp.float32, -params.yaw0_max, params.yaw0_max)
         rb = R.init_state(x0, y0, yaw0, self.planar)
-        s = CropRowState(rb, f, x0, jnp.zeros((), jnp.int32), jnp.zeros(self._obs_shape(), jnp.float32))
-        obs = self._obs(s, params, k_obs)
-        return obs, s.replace(obs=obs)
-
-    def _obs_shape(self) -> tuple[int]:
-        return (4,) if self.gt else (L.N_BEAMS,)
+        s = CropRowState(rb, f, x0, jnp.zeros((), jnp.int32))
+        return self._obs(s, params, k_obs), s
 
     def command(self, action: jax.Array, params: CropRowParams) -> tuple[jax.Array, jax.Array]:
         """Action in [-1, 1]^2 -> (v m/s, w rad/s), linear maps (sec. 3.3)."""
@@ -239,8 +234,8 @@ class CropRow(Env[CropRowState, CropRowParams]):
         reward = jnp.exp(-((params.v_star - rb.v) ** 2) / params.sigma_v2) / (
             1.0 + jnp.exp(params.lambda_w * rb.w**2 + params.lambda_c * coll.astype(jnp.float32)))
         reward = jnp.nan_to_num(reward).astype(jnp.float32)
-        obs = self._obs(s.replace(stall=stall_n), params, key)
-        s = s.replace(stall=stall_n, obs=obs)
+        s = s.replace(stall=stall_n)
+        obs = self._obs(s, params, key)
         info = {
             "distance": (rb.x - state.x0).astype(jnp.float32),
             "completion": done_row,
