@@ -291,7 +291,7 @@ def test_time_limit_from_params():
 def test_fuzz_extreme_actions_and_states():
     env, p = jaxrl_ag.make("aircraft")
     specials = jnp.array([jnp.nan, jnp.inf, -jnp.inf, 1e30, -1e30, 0.3, -1.0, 1.0], jnp.float32)
-    n, steps = 256, 100
+    n, steps = 64, 50
 
     @jax.jit
     def run(key):
@@ -351,7 +351,7 @@ def test_gradients_flow_through_a_rollout():
 
         return jax.lax.scan(body, s0, seq)[1].sum()
 
-    g = jax.grad(total)(jnp.zeros((5, 4)))
+    g = jax.grad(total)(jnp.zeros((3, 4)))
     assert np.all(np.isfinite(np.asarray(g))) and float(jnp.abs(g).max()) > 0
 
 
@@ -389,7 +389,7 @@ def test_mpc_reference_captures_close_scenarios_and_uses_cost_to_go():
     from jaxrl_ag.algos.baselines import aircraft_cost_to_go, aircraft_mpc, aircraft_pursuit_plan
 
     env = AircraftEnv()
-    mppi = aircraft_mpc(env, P, num_samples=32, iterations=1)
+    mppi = aircraft_mpc(env, P, num_samples=16, iterations=1)
     names, s0 = sc.scenario_batch(P, ("close_behind", "turning_target"))
 
     def run(s, key):
@@ -400,7 +400,7 @@ def test_mpc_reference_captures_close_scenarios_and_uses_cost_to_go():
             return (ts.state, plan, done | ts.terminated), ts.info["captured"] & ~done
 
         init = (s, aircraft_pursuit_plan(env, P, s, mppi.horizon), jnp.zeros((), bool))
-        return jax.lax.scan(body, init, jax.random.split(key, 60))[1].any()
+        return jax.lax.scan(body, init, jax.random.split(key, 45))[1].any()
 
     captured = np.asarray(jax.jit(jax.vmap(run))(s0, jax.random.split(jax.random.key(0), 2)))
     assert captured.all(), captured

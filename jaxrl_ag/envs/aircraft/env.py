@@ -44,6 +44,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
+from jaxrl_ag.core import rng
 from jaxrl_ag.core.env import Env, Timestep
 from jaxrl_ag.core.spaces import Box
 from jaxrl_ag.envs.aircraft import dynamics as dyn
@@ -204,10 +205,10 @@ class AircraftEnv(Env[AircraftEnvState, AircraftEnvParams]):
 
     def reset_env(self, key: jax.Array, params: AircraftEnvParams) -> tuple[jax.Array, AircraftEnvState]:
         p = _no_fold(params)
-        u = jax.random.uniform(key, (11,))
+        u = rng.uniform(key, 10)  # the library's cheaper draws (jaxrl_ag.core.rng): 5 threefry blocks
 
-        def lerp(i, rng):
-            return rng[0] + (rng[1] - rng[0]) * u[i]
+        def lerp(i, bounds):
+            return bounds[0] + (bounds[1] - bounds[0]) * u[i]
 
         z = lerp(0, p.reset_z)
         aircraft = AircraftState(jnp.zeros(()), jnp.zeros(()), z, lerp(1, p.reset_v), 360.0 * u[2],
