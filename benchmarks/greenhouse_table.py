@@ -11,7 +11,7 @@ setpoints, actuators and harvest of the recipe and the MPC side by side) to `--o
     python benchmarks/greenhouse_table.py --smoke                # 3-day season, seconds
 
 The MPC re-plans every `--mpc-replan` hours (24-h horizon, `--mpc-iters` Adam steps on the action sequence,
-warm-started from its shifted previous plan, the first from the recipe's plan).
+started from the better of its shifted previous plan and the recipe's plan for the coming hours).
 """
 
 from __future__ import annotations
@@ -79,7 +79,11 @@ def mpc_season(env, params, keys, steps, horizon, iters, replan):
 
         def decision(c, k):
             obs, s, plan = c
-            seq, _ = mpc.plan(params, s, plan, k)
+            # Start from the better of the shifted previous plan and the recipe's plan: the setpoint model has
+            # flat regions (no dosing below the current CO2, no heating above it) where gradients vanish.
+            rec = warm(s, horizon)
+            better = mpc.objective(params, s, rec, k) < mpc.objective(params, s, plan, k)
+            seq, _ = mpc.plan(params, s, jnp.where(better, rec, plan), k)
 
             def body(c2, a):
                 obs, s = c2
