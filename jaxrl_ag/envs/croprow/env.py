@@ -159,8 +159,9 @@ class CropRow(Env[CropRowState, CropRowParams]):
         rb, f = s.robot, s.field
         gx, gy = F.soil_gradient(f, rb.x, rb.y)
         cy, sy = jnp.cos(rb.yaw), jnp.sin(rb.yaw)
-        pitch = rb.pitch - jnp.arctan(gx * cy + gy * sy)  # nose up when climbing
-        roll = rb.roll + jnp.arctan(-gx * sy + gy * cy)  # left side up when the soil rises to the left
+        a, b, c, d = jax.lax.optimization_barrier((gx * cy, gy * sy, gx * sy, gy * cy))  # no FMA: see lidar._bar
+        pitch = rb.pitch - jnp.arctan(a + b)  # nose up when climbing
+        roll = rb.roll + jnp.arctan(d - c)  # left side up when the soil rises to the left
         return rb.x, rb.y, rb.z + F.soil_height(f, rb.x, rb.y), rb.yaw, pitch, roll
 
     def scan(self, s: CropRowState, params: CropRowParams, key: jax.Array | None = None) -> jax.Array:
@@ -190,16 +191,17 @@ class CropRow(Env[CropRowState, CropRowParams]):
             head = jnp.arctan2(jnp.sin(rb.yaw), jnp.cos(rb.yaw))
             o = jnp.stack([rb.v, rb.w, head, rb.y])
             return jnp.clip(jnp.nan_to_num(o), -10.0, 10.0).astype(jnp.float32)
-        r = self.scan(s, params, key)
+        # barrier: XLA may rewrite (a / b) / 6 into a / (b * 6) in one program and not in another
+        (r,) = jax.lax.optimization_barrier((self.scan(s, params, key),))
         return jnp.clip(jnp.nan_to_num(r / L.RANGE_MAX, nan=1.0), 0.0, 1.0).astype(jnp.float32)
 
     # -- contract -------------------------------------------------------------------------------------------
     def reset_env(self, key: jax.Array, params: CropRowParams) -> tuple[jax.Array, CropRowState]:
         k_field, k_x, k_y, k_yaw, k_obs = jax.random.split(key, 5)
         f = F.sample_field(k_field, params.field, self.row_length, self.n_max)
-        x0 = jax.random.uniform(k_x, (), jnp.float32, 0.0, params.x0_max)
-        y0 = jax.random.uniform(k_y, (), jnp.float32, -params.y0_max, params.y0_max)
-        yaw0 = jax.random.uniform(k_yaw, (), jnp.float32, -params.yaw0_max, params.yaw0_max)
+        x0 = F.uniform(k_x, 0.0, params.x0_max)
+        y0 = F.uniform(k_y, -params.y0_max, params.y0_max)
+        yaw0 = F.uniform(k_yaw, -params.yaw0_max, params.yaw0_max)
         rb = R.init_state(x0, y0, yaw0, self.planar)
         s = CropRowState(rb, f, x0, jnp.zeros((), jnp.int32))
         return self._obs(s, params, k_obs), s

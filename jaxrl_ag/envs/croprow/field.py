@@ -8,7 +8,7 @@ Each stalk is a vertical cylinder from the mean soil level z = 0 to its height.
 Per field (one draw per episode, thesis sec. 3.3: xi ~ U(Xi)):
 - inter-row distance  U(0.7, 1.0) m,  plant height U(0.4, 1.6) m,  stem density U(4, 9) plants/m (thesis);
 - stalk positions: nominal pitch 1/density along the row, jittered by U(-j/2, j/2) pitches (j =
-  `along_jitter` < 1 keeps each row sorted in x) and N(0, `lateral_jitter`) across it;
+  `along_jitter` < 1 keeps each row sorted in x) and uniformly with std `lateral_jitter` across it;
 - stalk radius U(r_min, r_max) per stalk and height = plant height * U(1 - h_var, 1 + h_var) per stalk;
 - soil: a sum of `N_WAVES` plane waves with random direction, wavelength U(1, 6) m and phase, scaled so
   the field's RMS slope is exactly tan(s) with s ~ U(0, soil_rms_slope_max_deg) (thesis: "RMS slope does
@@ -45,7 +45,7 @@ class FieldParams:
     radius_min: float = 0.008  # m, stalk radius (ours: maize/sorghum stalks are ~1.5-3.5 cm across)
     radius_max: float = 0.018
     along_jitter: float = 0.6  # fraction of the pitch, U(-j/2, j/2) (ours; < 1 keeps rows sorted)
-    lateral_jitter: float = 0.02  # m, std of the across-row offset (ours)
+    lateral_jitter: float = 0.02  # m, std of the (uniform) across-row offset (ours)
     soil_rms_slope_max_deg: float = 5.0  # deg, field RMS slope ~ U(0, this) (thesis: <= 5 deg)
 
     def validate(self) -> None:
@@ -91,21 +91,32 @@ def max_per_row(row_length: float, density_max: float) -> int:
     return int(math.ceil(row_length * density_max)) + 1
 
 
+def uniform(key: jax.Array, lo, hi, shape=()) -> jax.Array:
+    """U(lo, hi) float32 whose bits do not depend on XLA's fusion: `jax.random.uniform(k, s, lo, hi)` computes
+    u * (hi - lo) + lo, which may or may not become an FMA depending on the surrounding computation."""
+    (d,) = jax.lax.optimization_barrier((jax.random.uniform(key, shape, jnp.float32) * (hi - lo),))
+    return lo + d
+
+
 def sample_field(key: jax.Array, p: FieldParams, row_length: float, n_max: int) -> Field:
     """Draw a field. `row_length` (m) and `n_max` (slots per row) are static."""
     ks = jax.random.split(key, 10)
-    u = lambda k, lo, hi, shape=(): jax.random.uniform(k, shape, jnp.float32, lo, hi)  # noqa: E731
+    u = lambda k, lo, hi, shape=(): uniform(k, lo, hi, shape)  # noqa: E731
     spacing = u(ks[0], p.spacing_min, p.spacing_max)
     density = u(ks[1], p.density_min, p.density_max)
     plant_h = u(ks[2], p.plant_height_min, p.plant_height_max)
     pitch = 1.0 / density
     i = jnp.arange(n_max, dtype=jnp.float32)
-    jit_ = u(ks[3], -0.5, 0.5, (N_ROWS, n_max)) * p.along_jitter
+    (jit_,) = jax.lax.optimization_barrier((u(ks[3], -0.5, 0.5, (N_ROWS, n_max)) * p.along_jitter,))
     x = (i[None, :] + 0.5 + jit_) * pitch
     valid = x <= row_length
     x = jnp.where(valid, x, PAD_X)
-    row_y = (jnp.arange(N_ROWS, dtype=jnp.float32) - (N_ROWS - 1) / 2) * spacing
-    y = row_y[:, None] + p.lateral_jitter * jax.random.normal(ks[4], (N_ROWS, n_max), jnp.float32)
+    # across-row jitter: uniform with std lateral_jitter (a normal draw goes through a polynomial erfinv whose
+    # FMA contraction, hence last bit, depends on XLA's fusion; the contract wants bit-identical runs)
+    half = math.sqrt(3.0) * p.lateral_jitter
+    row_y, dy = jax.lax.optimization_barrier(((jnp.arange(N_ROWS, dtype=jnp.float32) - (N_ROWS - 1) / 2) * spacing,
+                                              u(ks[4], -half, half, (N_ROWS, n_max))))
+    y = row_y[:, None] + dy
     r = u(ks[5], p.radius_min, p.radius_max, (N_ROWS, n_max))
     h = plant_h * u(ks[6], 1.0 - p.height_var, 1.0 + p.height_var, (N_ROWS, n_max))
     # Soil: plane waves h = sum a sin(k.x + phi); RMS gradient = sqrt(sum a^2 |k|^2 / 2) (mean of cos^2 = 1/2).
@@ -119,14 +130,28 @@ def sample_field(key: jax.Array, p: FieldParams, row_length: float, n_max: int) 
                  jnp.full((N_WAVES,), amp), slope)
 
 
+def _sum_waves(a: jax.Array) -> jax.Array:
+    """Sum over the last axis in a fixed order (a fused `jnp.sum` may change its order with the program)."""
+    out = a[..., 0]
+    for k in range(1, a.shape[-1]):
+        out = out + a[..., k]
+    return out
+
+
+def _arg(f: Field, x, y):
+    # products materialised before the sums: no FMA contraction, so bits do not depend on XLA's fusion
+    kx, ky = jax.lax.optimization_barrier((f.wave_kx * x[..., None], f.wave_ky * y[..., None]))
+    return kx + ky + f.wave_phase
+
+
 def soil_height(f: Field, x: jax.Array, y: jax.Array) -> jax.Array:
     """Soil height (m) at (x, y); elementwise (no matmul: TF32)."""
-    arg = f.wave_kx * x[..., None] + f.wave_ky * y[..., None] + f.wave_phase
-    return jnp.sum(f.wave_amp * jnp.sin(arg), -1)
+    (h,) = jax.lax.optimization_barrier((f.wave_amp * jnp.sin(_arg(f, x, y)),))
+    return _sum_waves(h)
 
 
 def soil_gradient(f: Field, x: jax.Array, y: jax.Array) -> tuple[jax.Array, jax.Array]:
     """(dh/dx, dh/dy) at (x, y), analytic."""
-    arg = f.wave_kx * x[..., None] + f.wave_ky * y[..., None] + f.wave_phase
-    c = f.wave_amp * jnp.cos(arg)
-    return jnp.sum(c * f.wave_kx, -1), jnp.sum(c * f.wave_ky, -1)
+    c = f.wave_amp * jnp.cos(_arg(f, x, y))
+    gx, gy = jax.lax.optimization_barrier((c * f.wave_kx, c * f.wave_ky))
+    return _sum_waves(gx), _sum_waves(gy)

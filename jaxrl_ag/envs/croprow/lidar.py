@@ -45,12 +45,25 @@ def beam_angles(n_beams: int = N_BEAMS) -> np.ndarray:
     return (ANGLE_MIN + ANGLE_STEP * np.arange(n_beams)).astype(np.float32)
 
 
+def _bar(*xs):
+    """Materialise products before they are summed, so no compiler can contract a*b + c into an FMA.
+
+    Whether XLA fuses a multiply-add depends on the surrounding computation (a step jitted alone vs inside
+    a scan), which would make results differ in the last bit between the two; the contract requires them
+    bit-identical. Used only on small per-env arrays (poses, beam directions), never per beam-stalk pair.
+    """
+    return jax.lax.optimization_barrier(xs)
+
+
 def rotation(yaw: jax.Array, pitch: jax.Array, roll: jax.Array) -> jax.Array:
-    """Body-to-world rotation R = Rz(yaw) Ry(pitch) Rx(roll), (3, 3), built elementwise."""
+    """Body-to-world rotation R = Rz(yaw) Ry(pitch) Rx(roll), (3, 3), built elementwise (FMA-free)."""
     cy, sy, cp, sp, cr, sr = jnp.cos(yaw), jnp.sin(yaw), jnp.cos(pitch), jnp.sin(pitch), jnp.cos(roll), jnp.sin(roll)
+    cysp, sysp = _bar(cy * sp, sy * sp)
+    a1, b1, a2, b2, a3, b3, a4, b4 = _bar(cysp * sr, sy * cr, cysp * cr, sy * sr, sysp * sr, cy * cr, sysp * cr,
+                                          cy * sr)
     return jnp.stack([
-        jnp.stack([cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr]),
-        jnp.stack([sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr]),
+        jnp.stack([cy * cp, a1 - b1, a2 + b2]),
+        jnp.stack([sy * cp, a3 + b3, a4 - b4]),
         jnp.stack([-sp, cp * sr, cp * cr]),
     ])
 
@@ -58,10 +71,11 @@ def rotation(yaw: jax.Array, pitch: jax.Array, roll: jax.Array) -> jax.Array:
 def beam_rays(base: jax.Array, rot: jax.Array, mount: jax.Array, angles: jax.Array) -> tuple[jax.Array, jax.Array]:
     """World origin (3,) and directions (R, 3) of the beams for a body at `base` (3,) with rotation `rot`,
     the sensor at `mount` (3,) in the body frame. Elementwise products (no matmul)."""
-    origin = base + jnp.sum(rot * mount[None, :], -1)
+    (pm,) = _bar(rot * mount[None, :])
+    origin = base + ((pm[:, 0] + pm[:, 1]) + pm[:, 2])
     ca, sa = jnp.cos(angles), jnp.sin(angles)
-    dirs = rot[None, :, 0] * ca[:, None] + rot[None, :, 1] * sa[:, None]
-    return origin, dirs
+    u, v = _bar(rot[None, :, 0] * ca[:, None], rot[None, :, 1] * sa[:, None])
+    return origin, u + v
 
 
 def _split(a: jax.Array) -> tuple[jax.Array, jax.Array]:
@@ -91,17 +105,24 @@ def _cross(rx, rxe, ry, rye, dx, dy):
     return a + (b + c)
 
 
-def _hit_t(rx, rxe, ry, rye, cr, ch, ox_z, dx, dy, dz):
-    """Ray parameter of the entry into a vertical cylinder (radius cr, z in [0, ch]) or +inf (broadcasts)."""
+def _prod(a, b):
+    """a * b as a sum of exact partial products (12-bit halves): the same bits fused into an FMA or not."""
+    ah, al = _split(a)
+    bh, bl = _split(b)
+    return ah * bh + ((ah * bl + al * bh) + al * bl)
+
+
+def _hit_t(rx, rxe, ry, rye, cr, ch, ox_z, dx, dy, dz, a, sa):
+    """Ray parameter of the entry into a vertical cylinder (radius cr, z in [0, ch]) or +inf (broadcasts).
+    `a` = dx^2 + dy^2 and `sa` = sqrt(a) per beam. Every sum of products is FMA-invariant (see `_bar`)."""
     cross = _cross(rx, rxe, ry, rye, dx, dy)
-    a = dx * dx + dy * dy
-    sa = jnp.sqrt(a)
     ac = jnp.abs(cross)
-    q = (sa * cr - ac) * (sa * cr + ac)  # = a r^2 - cross^2 = discriminant, well conditioned
-    b = rx * dx + ry * dy
+    p = _prod(sa, cr)
+    q = (p - ac) * (p + ac)  # = a r^2 - cross^2 = discriminant, well conditioned
+    b = _prod(rx, dx) + _prod(ry, dy)
     t = (b - jnp.sqrt(jnp.maximum(q, 0.0))) / jnp.maximum(a, 1e-30)
-    z = ox_z + t * dz
-    ok = (q >= 0) & (t > 0) & (z >= 0) & (z <= ch) & (a > 0)
+    tz = t * dz  # compared, never added to: z = ox_z + t dz in [0, ch]
+    ok = (q >= 0) & (t > 0) & (tz >= -ox_z) & (tz <= ch - ox_z) & (a > 0)
     return jnp.where(ok, t, jnp.inf)
 
 
@@ -127,22 +148,26 @@ def cast(origin: jax.Array, dirs: jax.Array, cand: tuple[jax.Array, ...], rmax: 
     ry, rye = _two_diff(cy, oy)
     far = (jnp.abs(rx) > rmax + cr + 0.01) | ~cv
     dx, dy, dz = dirs[:, 0], dirs[:, 1], dirs[:, 2]
-    t_ground = jnp.where((dz < 0) & (oz > 0), -oz / jnp.where(dz < 0, dz, -1.0), jnp.inf)
+    ax, ay = _bar(dx * dx, dy * dy)
+    (a,) = _bar(ax + ay)
+    sa = jnp.sqrt(a)
+    (t_ground,) = _bar(jnp.where((dz < 0) & (oz > 0), -oz / jnp.where(dz < 0, dz, -1.0), jnp.inf))
     if mode == "dense":
         t = _hit_t(rx[None], rxe[None], ry[None], rye[None], cr[None], ch[None], oz,
-                   dx[:, None], dy[:, None], dz[:, None])
+                   dx[:, None], dy[:, None], dz[:, None], a[:, None], sa[:, None])
         t = jnp.where(far[None], jnp.inf, t).min(1)
     elif mode == "sparse":
         n = dirs.shape[0]
         # bearing of each stalk in the body frame -> nearest beam index
-        bx = rot[0, 0] * (rx + rxe) + rot[1, 0] * (ry + rye)
-        by = rot[0, 1] * (rx + rxe) + rot[1, 1] * (ry + rye)
+        px, py = rx + rxe, ry + rye
+        b1, b2, b3, b4 = _bar(rot[0, 0] * px, rot[1, 0] * py, rot[0, 1] * px, rot[1, 1] * py)
+        bx, by = b1 + b2, b3 + b4
         k0 = jnp.round((jnp.arctan2(by, bx) - ANGLE_MIN) / ANGLE_STEP).astype(jnp.int32)
         k = k0[:, None] + jnp.arange(-(sparse_width // 2), sparse_width - sparse_width // 2)[None, :]
         inb = (k >= 0) & (k < n)
         kc = jnp.clip(k, 0, n - 1)
         ts = _hit_t(rx[:, None], rxe[:, None], ry[:, None], rye[:, None], cr[:, None], ch[:, None], oz,
-                    dx[kc], dy[kc], dz[kc])
+                    dx[kc], dy[kc], dz[kc], a[kc], sa[kc])
         ts = jnp.where(inb & ~far[:, None], ts, jnp.inf)
         t = jnp.full((n,), jnp.inf, jnp.float32).at[kc.reshape(-1)].min(ts.reshape(-1))
     else:
@@ -156,7 +181,8 @@ def add_noise(key: jax.Array, ranges: jax.Array, sigma: jax.Array, dropout: jax.
     """Gaussian range noise N(0, sigma^2) (m) on returns, and dropout (probability) to `rmax`; clipped."""
     k1, k2 = jax.random.split(key)
     hit = ranges < rmax
-    noisy = ranges + sigma * jax.random.normal(k1, ranges.shape, jnp.float32)
+    (dn,) = _bar(sigma * jax.random.normal(k1, ranges.shape, jnp.float32))
+    noisy = ranges + dn
     drop = jax.random.uniform(k2, ranges.shape) < dropout
     out = jnp.where(hit & ~drop, noisy, rmax)
     return jnp.clip(out, 0.0, rmax)
