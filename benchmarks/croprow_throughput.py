@@ -55,7 +55,7 @@ def env_throughput(env, n_envs: int, steps: int, repeats: int = 3) -> dict:
             ka, ks = jax.random.split(k)
             a = jax.random.uniform(ka, (n_envs, 2), minval=-1.0, maxval=1.0)
             ts = jax.vmap(wrapped.step, in_axes=(0, 0, 0, None))(jax.random.split(ks, n_envs), s, a, p)
-            return ts.state, ts.reward.sum()
+            return ts.state, ts.reward.sum() + ts.obs.sum()  # consume obs: else XLA drops the LiDAR
         s, r = jax.lax.scan(body, state, jax.random.split(key, steps))
         return s, r.sum()
 
