@@ -303,15 +303,16 @@ def _unwrap_state(state):
     return state
 
 
-def greenhouse_terminal_value(params: GreenhouseParams, buffer_fruit_share: float = 0.6):
+def greenhouse_terminal_value(params: GreenhouseParams, buffer_fruit_share: float = 0.6, leaf_share: float = 0.5):
     """Value [EUR m^-2] of the crop carbohydrate still in the plant at the end of a planning horizon: fruit
-    on the plant plus the fruit share of the buffer, at the fresh-fruit price. Used by the MPC so that a
-    24-h horizon sees the worth of today's assimilation, harvested days later [U: share 0.6, the fruit's
-    part of the buffer outflow under the recipe]."""
+    on the plant, the fruit share of the buffer and a share of the leaves (the canopy that will assimilate
+    later), at the fresh-fruit price. Used by the MPC so that a 24-h horizon sees the worth of today's
+    assimilation, harvested days or weeks later [U: shares 0.6 (the fruit's part of the buffer outflow
+    under the recipe) and 0.5 (a guess; without it the planner starves the young canopy)]."""
 
     def value(state):
         s = _unwrap_state(state)
-        dw_kg = 1e-6 * (s.y[Y_FRUIT] + buffer_fruit_share * s.y[Y_BUF])
+        dw_kg = 1e-6 * (s.y[Y_FRUIT] + buffer_fruit_share * s.y[Y_BUF] + leaf_share * s.y[Y_LEAF])
         return params.econ.price_cucumber * dw_kg / params.crop.dmc
 
     return value
