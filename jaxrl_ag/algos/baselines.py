@@ -232,7 +232,28 @@ def _aircraft_references(env: Any, params: Any) -> dict[str, Callable[[], Refere
     }
 
 
-_REFERENCES = {"cartpole": _cartpole_references, "greenhouse": _greenhouse_references, "aircraft": _aircraft_references}
+def _croprow_gains(params: Any) -> Any:
+    from jaxrl_ag.algos.croprow_pid import PIDGains
+
+    return PIDGains(v_min=float(params.v_min), v_max=float(params.v_max), w_max=float(params.w_max))
+
+
+def _croprow_gt_references(env: Any, params: Any) -> dict[str, Callable[[], Reference]]:
+    from jaxrl_ag.algos.croprow_pid import gt_pid
+
+    return {"pid": lambda: Reference("pid", gt_pid, _croprow_gains(params), False,
+                                     "row-centring PD on the ground-truth distance and heading errors")}
+
+
+def _croprow_references(env: Any, params: Any) -> dict[str, Callable[[], Reference]]:
+    from jaxrl_ag.algos.croprow_pid import lidar_pid
+
+    return {"pid": lambda: Reference("pid", lidar_pid, _croprow_gains(params), False,
+                                     "LiDAR row lines (LS fit per side) -> centre line -> row-centring PD")}
+
+
+_REFERENCES = {"cartpole": _cartpole_references, "greenhouse": _greenhouse_references, "aircraft": _aircraft_references,
+               "croprow": _croprow_references, "croprow-gt": _croprow_gt_references}
 
 
 def reference_names(env_name: str) -> list[str]:

@@ -22,3 +22,16 @@ register(
     "jaxrl_ag.envs.greenhouse.env:Greenhouse",
     description="cucumber greenhouse season: hourly CO2/T/RH setpoints + lamp, van Henten climate, buffer crop",
 )
+register(
+    "croprow",
+    "jaxrl_ag.envs.croprow.env:CropRow",
+    description="TerraSentia skid-steer (MJX) following a procedural 120 m crop row from a 1081-beam LiDAR",
+    extra="mjx",
+)
+register(
+    "croprow-gt",
+    "jaxrl_ag.envs.croprow.env:CropRow",
+    description="the crop-row robot observing ground truth: forward speed, yaw rate, heading and distance error",
+    extra="mjx",
+    gt=True,
+)
