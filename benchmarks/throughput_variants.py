@@ -2,7 +2,11 @@
 for its plain-JAX form, all through the same harness (`jaxrl_ag.throughput.scan_throughput`) and gymnax.
 
 Variants (each differs from `ours` in one place):
-- `ours`: the library as it is (bit-draw action sampling, key reuse in AutoReset, 2-hash reset);
+- `ours`: the library as it is (action bit from a `core.rng` mixed word, reset from 2 threefry blocks, key
+  reuse in AutoReset);
+- `threefry-bit-sample`: the action bit from one `jax.random.bits` threefry block instead of a mixed word;
+- `mixed-reset`: the reset's 4 words mixed from the key (`core.rng.symmetric`) instead of 2 threefry blocks
+  (faster, but it changes XLA's fusion of the dynamics and so breaks jitted == eager in the last bit);
 - `randint-sample`: actions from `jax.random.randint` (4 hashes) instead of one bit draw;
 - `foldin-reset-key`: AutoReset derives the reset key with `fold_in` even though cartpole ignores its key;
 - `uniform-reset`: the reset draws `jax.random.uniform(key, (4,))` (4 hashes) instead of `core.rng.uniform`;
@@ -24,7 +28,7 @@ import jax.numpy as jnp
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
 from jaxrl_ag import throughput as T  # noqa: E402
-from jaxrl_ag.core import AutoReset, Discrete, TimeLimit, Wrapper, make  # noqa: E402
+from jaxrl_ag.core import AutoReset, Discrete, TimeLimit, Wrapper, make, rng  # noqa: E402
 from jaxrl_ag.core.wrappers import _select  # noqa: E402
 from jaxrl_ag.envs.cartpole import CartPole, CartPoleState  # noqa: E402
 
@@ -39,6 +43,23 @@ class RandintDiscrete(Discrete):
 class CartPoleRandint(CartPole):
     def action_space(self, params=None):
         return RandintDiscrete(2)
+
+
+class BitsDiscrete(Discrete):
+    def sample(self, key):
+        return (jax.random.bits(key, (), jnp.uint32) >> 31).astype(jnp.int32)
+
+
+class CartPoleBitsSample(CartPole):
+    def action_space(self, params=None):
+        return BitsDiscrete(2)
+
+
+class CartPoleMixedReset(CartPole):
+    def reset_env(self, key, params):
+        x, x_dot, theta, theta_dot = rng.symmetric(key, 4, params.reset_bound)
+        state = CartPoleState(x, x_dot, theta, theta_dot, jnp.zeros((), bool))
+        return state.obs, state
 
 
 class CartPoleUniformReset(CartPole):
@@ -81,6 +102,8 @@ def main() -> None:
     variants = {
         "gymnax": T.gymnax_fns("CartPole-v1"),
         "ours": fns(AutoReset(TimeLimit(CartPole())), params),
+        "threefry-bit-sample": fns(AutoReset(TimeLimit(CartPoleBitsSample())), params),
+        "mixed-reset": fns(AutoReset(TimeLimit(CartPoleMixedReset())), params),
         "randint-sample": fns(AutoReset(TimeLimit(CartPoleRandint())), params),
         "foldin-reset-key": fns(AutoResetFoldIn(TimeLimit(CartPole())), params),
         "uniform-reset": fns(AutoReset(TimeLimit(CartPoleUniformReset())), params),
@@ -97,7 +120,7 @@ def main() -> None:
                                       env="cartpole", impl=name)
                 best[name] = max(best.get(name, 0.0), r["steps_per_s"])
         for name, s in best.items():
-            print(f"B={b:>7} {name:<18} {s:.3e} steps/s  x{s / best['gymnax']:.2f} gymnax", flush=True)
+            print(f"B={b:>7} {name:<20} {s:.3e} steps/s  x{s / best['gymnax']:.2f} gymnax", flush=True)
 
 
 if __name__ == "__main__":

@@ -657,7 +657,8 @@ def test_brax_adapter_interface():
     # The step is that of the env itself, driven by the key in info["rng"].
     key, _ = jax.random.split(state.info["rng"])
     ts = env.unwrapped.step(key, state.pipeline_state, jnp.array([0.5]), params)
-    np.testing.assert_array_equal(nxt.obs, ts.obs)
+    # Two different compiled programs may contract a*b+c into an FMA differently: equal to float32 rounding.
+    np.testing.assert_allclose(nxt.obs, ts.obs, rtol=1e-6, atol=1e-8)
 
     discrete, dparams = jaxrl_ag.make("cartpole")
     with pytest.raises(ValueError, match="continuous"):

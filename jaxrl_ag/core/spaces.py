@@ -13,6 +13,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxrl_ag.core import rng
+
 
 class Space:
     """Base class of spaces."""
@@ -63,10 +65,10 @@ class Discrete(Space):
 
     def sample(self, key: jax.Array) -> jax.Array:
         if self.n & (self.n - 1) == 0:
-            # A power of two: the top log2(n) bits of one word are exactly uniform, and cost one threefry
-            # block where randint spends four (two bit draws plus a key split).
+            # A power of two: the top log2(n) bits of one word are exactly uniform; one mixed word
+            # (core/rng.py) where randint spends four threefry blocks (two bit draws plus a key split).
             shift = 32 - (self.n.bit_length() - 1)
-            bits = jax.random.bits(key, (), jnp.uint32)
+            bits = rng.words(key, 1, rng.SALT_SAMPLE)[0]
             return (bits >> shift).astype(jnp.int32) if shift < 32 else jnp.zeros((), jnp.int32)
         return jax.random.randint(key, (), 0, self.n, dtype=jnp.int32)
 
@@ -135,6 +137,8 @@ class Box(Space):
         """Uniform in the box where it is bounded; standard normal on unbounded axes (as gymnasium)."""
         low, high = jnp.asarray(self.low), jnp.asarray(self.high)
         if self.bounded:  # the common case for action spaces: one uniform draw, no split, no normal
+            # (threefry, not core.rng's mixed words: those change how XLA fuses a consumer's float code, and
+            # with it an FMA contraction in cartpole-continuous, so jitted != eager in the last bit)
             return jax.random.uniform(key, self.shape, self.dtype, low, high)
         k1, k2 = jax.random.split(key)
         finite = jnp.isfinite(low) & jnp.isfinite(high)

@@ -109,7 +109,8 @@ class CartPole(Env[CartPoleState, CartPoleParams]):
 
     def reset_env(self, key: jax.Array, params: CartPoleParams) -> tuple[jax.Array, CartPoleState]:
         b = params.reset_bound
-        x, x_dot, theta, theta_dot = rng.uniform(key, 4, -b, b)  # U(-0.05, 0.05)^4 as Gymnasium, 2 hashes
+        # U(-0.05, 0.05)^4 as Gymnasium, from 2 threefry blocks (see core/rng.py block_words for why not `words`)
+        x, x_dot, theta, theta_dot = b * (2.0 * rng.to_unit(rng.block_words(key, 4)) - 1.0)
         state = CartPoleState(x, x_dot, theta, theta_dot, jnp.zeros((), bool))
         return state.obs, state
 
