@@ -1,7 +1,7 @@
 """Training speed and reliability: 16 seeds per configuration in one `jit(vmap(train))`, against rejax.
 
 For each algorithm configuration it measures, on the current device:
-- compile_s: `jax.jit(jax.vmap(train)).lower(keys).compile()`;
+- compile_s: `jax.jit(jax.vmap(train)).lower(keys).compile()` (trace_s: the `lower` part, Python tracing);
 - run_s: one call of the compiled function (training + the final 128-episode greedy evaluation built into
   `train`), ended by `block_until_ready`;
 - the final return of every seed: the mean of its 128 built-in evaluation episodes, and separately (timed on
@@ -35,6 +35,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
 from jaxrl_ag.algos import dqn, get, pg  # noqa: E402
 from jaxrl_ag.algos.common.evaluate import evaluate  # noqa: E402
+from jaxrl_ag.algos.common.loop import COMPILER_OPTIONS  # noqa: E402
 from jaxrl_ag.core.registry import make  # noqa: E402
 
 TARGET = 475.0  # Gymnasium's reward_threshold for CartPole-v1
@@ -52,13 +53,18 @@ SWEEP = {
 }
 
 
-def run_ours(name: str, algo: str, cfg, seeds: int, eval_episodes: int) -> dict:
+XLA_CHOICES = {"library": COMPILER_OPTIONS, "none": {}}
+
+
+def run_ours(name: str, algo: str, cfg, seeds: int, eval_episodes: int, xla: str = "library") -> dict:
     spec = get(algo)
     make_train, make_act = spec.make_train, spec.make_act
     keys = jax.random.split(jax.random.key(0), seeds)
     fn = jax.jit(jax.vmap(make_train(cfg)))
     t = time.perf_counter()
-    compiled = fn.lower(keys).compile()
+    lowered = fn.lower(keys)
+    lower_s = time.perf_counter() - t
+    compiled = lowered.compile(compiler_options=XLA_CHOICES[xla])
     compile_s = time.perf_counter() - t
     t = time.perf_counter()
     result = jax.block_until_ready(compiled(keys))
@@ -79,9 +85,10 @@ def run_ours(name: str, algo: str, cfg, seeds: int, eval_episodes: int) -> dict:
     ttt = [compile_s + run_s * (i + 1) / curve.shape[1] if i >= 0 else None for i in first]
     ok = [x for x in ttt if x is not None]
     return {
-        "impl": "jaxrl_ag", "variant": name, "algo": algo, "seeds": seeds, "env_steps": cfg.env_steps,
-        "compile_s": round(compile_s, 2), "run_s": round(run_s, 2), "total_s": round(compile_s + run_s, 2),
-        "final_mean": round(float(final.mean()), 1), "final_per_seed": [round(float(x), 1) for x in final],
+        "impl": "jaxrl_ag", "variant": name, "algo": algo, "xla": xla, "seeds": seeds, "env_steps": cfg.env_steps,
+        "compile_s": round(compile_s, 2), "trace_s": round(lower_s, 2), "run_s": round(run_s, 2),
+        "total_s": round(compile_s + run_s, 2), "final_mean": round(float(final.mean()), 1),
+        "final_per_seed": [round(float(x), 1) for x in final],
         "seeds_ge_475": int((final >= TARGET).sum()),
         f"eval{eval_episodes}_mean": round(float(returns.mean()), 1),
         f"eval{eval_episodes}_seeds_ge_475": int((returns.mean(1) >= TARGET).sum()),
@@ -104,7 +111,7 @@ REJAX_CONFIGS = {
 }
 
 
-def run_rejax(algo: str, seeds: int) -> dict:
+def run_rejax(algo: str, seeds: int, xla: str = "none") -> dict:
     import rejax
 
     cls = {"ppo": rejax.PPO, "dqn": rejax.DQN}[algo]
@@ -112,14 +119,17 @@ def run_rejax(algo: str, seeds: int) -> dict:
     keys = jax.random.split(jax.random.PRNGKey(0), seeds)
     fn = jax.jit(jax.vmap(agent.train))
     t = time.perf_counter()
-    compiled = fn.lower(keys).compile()
+    lowered = fn.lower(keys)
+    lower_s = time.perf_counter() - t
+    compiled = lowered.compile(compiler_options=XLA_CHOICES[xla])
     compile_s = time.perf_counter() - t
     t = time.perf_counter()
     _, (lengths, returns) = jax.block_until_ready(compiled(keys))
     run_s = time.perf_counter() - t
     final = np.asarray(returns)[:, -1].mean(-1)  # last evaluation, 128 episodes per seed
-    return {"impl": "rejax-0.1.3", "variant": "published", "algo": algo, "seeds": seeds,
+    return {"impl": "rejax-0.1.3", "variant": "published", "algo": algo, "xla": xla, "seeds": seeds,
             "env_steps": REJAX_CONFIGS[algo]["total_timesteps"], "compile_s": round(compile_s, 2),
+            "trace_s": round(lower_s, 2),
             "run_s": round(run_s, 2), "total_s": round(compile_s + run_s, 2),
             "final_mean": round(float(final.mean()), 1), "final_per_seed": [round(float(x), 1) for x in final],
             "seeds_ge_475": int((final >= TARGET).sum())}
@@ -128,11 +138,11 @@ def run_rejax(algo: str, seeds: int) -> dict:
 def _measure(name: str, args, runs=None) -> dict:
     if name.startswith("rejax-"):
         try:
-            return run_rejax(name.removeprefix("rejax-"), args.seeds)
+            return run_rejax(name.removeprefix("rejax-"), args.seeds, args.peer_xla)
         except Exception as e:  # the peer is optional: record why it did not run
             return {"impl": "rejax-0.1.3", "algo": name, "error": f"{type(e).__name__}: {e}"}
     algo, cfg = (runs or {**DEFAULTS, **SWEEP})[name]
-    return run_ours(name, algo, cfg, args.seeds, args.eval_episodes)
+    return run_ours(name, algo, cfg, args.seeds, args.eval_episodes, args.xla)
 
 
 def _run_one(name: str, args) -> int:
@@ -152,6 +162,11 @@ def main(argv=None) -> int:
     p.add_argument("--overwrite", action="store_true")
     p.add_argument("--isolate", action="store_true",
                    help="measure every configuration in a fresh process (compile times then all start cold)")
+    p.add_argument("--xla", choices=sorted(XLA_CHOICES), default="library",
+                   help="compile options for ours: the library's (COMPILER_OPTIONS, what `jaxrl-ag train` uses) "
+                        "or none (XLA's defaults)")
+    p.add_argument("--peer-xla", choices=sorted(XLA_CHOICES), default="none",
+                   help="compile options for rejax: none (as its users run it) or the library's")
     p.add_argument("--only", default=None, help=argparse.SUPPRESS)  # one configuration, one JSON line
     args = p.parse_args(argv)
     if args.only:
@@ -173,7 +188,7 @@ def main(argv=None) -> int:
     for name in names:
         if args.isolate:
             cmd = [sys.executable, __file__, "--only", name, "--seeds", str(args.seeds),
-                   "--eval-episodes", str(args.eval_episodes)]
+                   "--eval-episodes", str(args.eval_episodes), "--xla", args.xla, "--peer-xla", args.peer_xla]
             proc = subprocess.run(cmd, capture_output=True, text=True)
             lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("{")]
             row = json.loads(lines[-1]) if lines else {"variant": name, "error": proc.stderr[-500:]}

@@ -30,6 +30,7 @@ from jaxrl_ag.algos import get as get_algo
 from jaxrl_ag.algos.common import checkpoint
 from jaxrl_ag.algos.common.config import to_dict
 from jaxrl_ag.algos.common.evaluate import evaluate
+from jaxrl_ag.algos.common.loop import COMPILER_OPTIONS
 
 SOLVED = {"cartpole": 475.0, "cartpole-continuous": 475.0}  # Gymnasium's reward_threshold for CartPole-v1
 
@@ -177,7 +178,7 @@ def train(
     while start < end:
         n = min(chunk, end - start)
         tc = time.perf_counter()
-        compiled = run.lower(state, start, n).compile()
+        compiled = run.lower(state, start, n).compile(compiler_options=COMPILER_OPTIONS)
         compile_s = (compile_s or 0.0) + time.perf_counter() - tc
         state, m = compiled(state)
         metrics_parts.append(m)

@@ -23,6 +23,13 @@ from flax import struct
 from jaxrl_ag.algos.common.evaluate import ActFn, EvalResult, evaluate
 from jaxrl_ag.core.env import Env
 
+# XLA options for compiling a training run. Our networks are a few 64-unit layers, so XLA:GPU's GEMM
+# autotuning (timing candidate cuBLAS/Triton kernels for each of the program's ~13 batched matmul shapes)
+# spends compile time where, at these sizes, the kernel choice hardly matters. Not yet measured on a GPU:
+# `benchmarks/training.py --xla none` (XLA's defaults) against the default `--xla library` compares them.
+# Pass to `jax.jit(f).lower(...).compile(compiler_options=COMPILER_OPTIONS)`; CPU ignores them.
+COMPILER_OPTIONS: dict[str, Any] = {"xla_gpu_autotune_level": 0}
+
 
 @struct.dataclass
 class Result:
