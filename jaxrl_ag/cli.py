@@ -159,18 +159,27 @@ def cmd_eval(args: argparse.Namespace) -> int:
     return 0
 
 
+# `baseline --episodes` defaults where an episode is long (a greenhouse season is 2880 steps of 12 RK4
+# sub-steps; an MPC decision simulates ~10^4 model steps).
+BASELINE_EPISODES = {"greenhouse": 4, "aircraft": 16, "croprow": 100, "croprow-gt": 100}
+
+
 def cmd_baseline(args: argparse.Namespace) -> int:
     from jaxrl_ag import runs
 
     _check_envs([args.env])
     try:
-        summary = runs.evaluate_reference(args.env, args.name, episodes=args.episodes, seed=args.seed)
+        episodes = args.episodes or BASELINE_EPISODES.get(args.env, 1000)
+        summary = runs.evaluate_reference(args.env, args.name, episodes=episodes, seed=args.seed)
     except ValueError as e:
         raise _refusal(e) from None
     if not args.json:
         print(f"{args.name} on {args.env}: return {summary['eval_return_mean']:.2f} +- "
               f"{summary['eval_return_std']:.2f} over {summary['eval_episodes']} episodes "
               f"(min {summary['min_return']:.0f}; {summary['wall_s']:.1f} s)")
+        figures = {k: summary[k] for k in runs.SIM_FIGURES.get(args.env, {})}
+        if figures:
+            print("  " + ", ".join(f"{k} {v:g}" for k, v in figures.items()))
     _emit(summary, args.json)
     return 0
 
@@ -223,7 +232,9 @@ def build_parser() -> _Parser:
     base = add("baseline", cmd_baseline, "evaluate a reference controller (naive, mpc, ...)")
     base.add_argument("env", metavar="ENV")
     base.add_argument("name", metavar="NAME")
-    base.add_argument("--episodes", type=_positive_int, default=1000)
+    base.add_argument("--episodes", type=_positive_int, default=None,
+                      help="episodes (default 1000; fewer where one is long: " +
+                      ", ".join(f"{k} {v}" for k, v in BASELINE_EPISODES.items()) + ")")
     base.add_argument("--seed", type=int, default=0)
     demo = add("demo", cmd_demo, "the `make demo` job: train DQN on CartPole-v1 on this machine")
     demo.add_argument("--out", default=None)

@@ -60,6 +60,28 @@ def _versions() -> dict[str, str]:
             "device": jax.devices()[0].device_kind, "backend": jax.default_backend()}
 
 
+# The simulator's own figures in `train`/`eval`/`baseline --json` (DESIGN.md, "The command"):
+# JSON name -> (info entry on an episode's last step, averaged over episodes), or "-return" for a cost.
+SIM_FIGURES: dict[str, dict[str, str]] = {
+    "greenhouse": {"cum_fw": "cum_fw", "cum_dw": "cum_dw", "net_profit": "net_profit"},
+    "croprow": {"completion_rate": "completion", "mean_distance_m": "distance"},
+    "croprow-gt": {"completion_rate": "completion", "mean_distance_m": "distance"},
+    "aircraft": {"total_cost": "-return", "capture_rate": "captured"},
+}
+
+
+def _info_keys(env_name: str) -> tuple[str, ...]:
+    return tuple(k for k in SIM_FIGURES.get(env_name, {}).values() if k != "-return")
+
+
+def _sim_figures(env_name: str, returns: np.ndarray, final_info: dict[str, Any]) -> dict[str, float]:
+    out = {}
+    for name, key in SIM_FIGURES.get(env_name, {}).items():
+        value = -returns.mean() if key == "-return" else np.asarray(final_info[key]).mean()
+        out[name] = round(float(value), 4)
+    return out
+
+
 def _eval_summary(env_name: str, returns: np.ndarray) -> dict[str, Any]:
     """returns: (seeds, episodes)."""
     per_seed = returns.mean(axis=1)
@@ -245,9 +267,12 @@ def evaluate_run(run_dir: str, episodes: int = 1000, seed: int = 1) -> dict[str,
     act = spec.make_act(cfg)
     t0 = time.perf_counter()
     eval_keys = jax.random.split(jax.random.key(seed), saved["seeds"])
-    res = jax.jit(jax.vmap(lambda p, k: evaluate(env, env_params, act, p, k, episodes)))(state.params, eval_keys)
+    keys_ = _info_keys(cfg.env)
+    res = jax.jit(jax.vmap(lambda p, k: evaluate(env, env_params, act, p, k, episodes, final_info=keys_)))(
+        state.params, eval_keys)
     returns = np.asarray(jax.block_until_ready(res.returns))
-    return {"env": cfg.env, "algo": algo, **_eval_summary(cfg.env, returns), "env_steps": int(cfg.env_steps),
+    return {"env": cfg.env, "algo": algo, **_eval_summary(cfg.env, returns),
+            **_sim_figures(cfg.env, returns, res.final_info), "env_steps": int(cfg.env_steps),
             "seeds": saved["seeds"], "wall_s": round(time.perf_counter() - t0, 2),
             "device": jax.devices()[0].device_kind, "run_dir": os.path.abspath(run_dir)}
 
@@ -263,10 +288,11 @@ def evaluate_reference(env_name: str, name: str, episodes: int = 1000, seed: int
     env, params = make(env_name, **(env_overrides or {}))
     ref = make_reference(env_name, name, env, params)
     t0 = time.perf_counter()
-    res = jax.jit(lambda k: evaluate(env, params, ref.act, ref.act_params, k, episodes, use_state=ref.use_state))(
-        jax.random.key(seed))
+    res = jax.jit(lambda k: evaluate(env, params, ref.act, ref.act_params, k, episodes, use_state=ref.use_state,
+                                     final_info=_info_keys(env_name)))(jax.random.key(seed))
     returns = np.asarray(jax.block_until_ready(res.returns))[None]
-    out = {"env": env_name, "algo": f"baseline:{name}", **_eval_summary(env_name, returns), "env_steps": 0,
+    out = {"env": env_name, "algo": f"baseline:{name}", **_eval_summary(env_name, returns),
+           **_sim_figures(env_name, returns, res.final_info), "env_steps": 0,
            "wall_s": round(time.perf_counter() - t0, 2), "description": ref.description}
     out.pop("eval_return_mean_per_seed")
     out.pop("seeds_solved", None)

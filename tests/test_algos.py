@@ -162,3 +162,16 @@ def test_reference_registry_errors():
     env, params = jaxrl_ag.make("cartpole")
     with pytest.raises(ValueError, match="valid: mpc, naive"):
         make_reference("cartpole", "lqr", env, params)
+
+
+def test_evaluate_keeps_each_episodes_last_info():
+    """`final_info` holds the info of the step on which each episode ended: for the naive cartpole rule,
+    an episode shorter than 500 steps ended because the pole or the cart crossed its threshold."""
+    env, params = jaxrl_ag.make("cartpole")
+    res = jax.jit(lambda k: evaluate(env, params, cartpole_naive, None, k, 64, final_info=("x", "theta")))(
+        jax.random.key(0))
+    lengths, x, theta = (np.asarray(a) for a in (res.lengths, res.final_info["x"], res.final_info["theta"]))
+    chex.assert_shape([x, theta], [(64,), (64,)])
+    fell = lengths < 500
+    assert fell.sum() > 50
+    assert np.all((np.abs(theta[fell]) > params.theta_threshold_radians) | (np.abs(x[fell]) > params.x_threshold))

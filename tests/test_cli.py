@@ -99,3 +99,12 @@ def test_resume_continues_a_checkpointed_run(tmp_path):
     assert resumed["eval_return_mean_per_seed"] == uncut["eval_return_mean_per_seed"]
     with open(os.path.join(cut, "metrics.csv")) as a, open(os.path.join(tmp_path / "uncut", "metrics.csv")) as b:
         assert a.read() == b.read()
+
+
+def test_baseline_reports_the_simulators_own_figures(capsys):
+    """DESIGN.md's --json contract: aircraft adds total_cost (= -return) and capture_rate."""
+    assert main(["baseline", "aircraft", "pursuit", "--episodes", "3", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert out["eval_episodes"] == 3
+    assert out["total_cost"] == pytest.approx(-out["eval_return_mean"], rel=1e-4)
+    assert out["capture_rate"] == 1.0  # pursuit captured all 80 benchmark episodes (aircraft_mpc_cpu-2core.md)

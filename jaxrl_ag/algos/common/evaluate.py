@@ -17,10 +17,12 @@ ActFn = Callable[[Any, jax.Array, jax.Array], jax.Array]
 
 @struct.dataclass
 class EvalResult:
-    """Undiscounted returns of `num_episodes` episodes: `returns` (num_episodes,), `lengths` (num_episodes,)."""
+    """Undiscounted returns of `num_episodes` episodes: `returns` (num_episodes,), `lengths` (num_episodes,);
+    `final_info`: the `info` entries asked for, as they were on each episode's last step (num_episodes,)."""
 
     returns: jax.Array
     lengths: jax.Array
+    final_info: dict[str, jax.Array] = struct.field(default_factory=dict)
 
     @property
     def mean(self) -> jax.Array:
@@ -53,25 +55,29 @@ def evaluate(
     num_episodes: int,
     max_steps: int | None = None,
     use_state: bool = False,
+    final_info: tuple[str, ...] = (),
 ) -> EvalResult:
     """Run `num_episodes` episodes of `act` in parallel from fresh resets and return their returns.
 
     `env` must end its episodes (terminated or truncated) within `max_steps` steps; a TimeLimit-wrapped env
     from `jaxrl_ag.make` does. The loop stops as soon as every episode has ended. Pure and jittable.
     `use_state=True` hands `act` the env state instead of the observation (planners on the true model).
+    `final_info` names `info` entries (scalars per env) to keep from each episode's last step, e.g. the
+    greenhouse's `cum_fw` or the crop row's `completion`.
     """
     limit = max_episode_steps(env_params, max_steps)
     k_reset, k_run = jax.random.split(key)
     obs, state = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(k_reset, num_episodes), env_params)
     zeros = jnp.zeros((num_episodes,), jnp.float32)
-    carry = (0, obs, state, zeros, jnp.zeros((num_episodes,), jnp.int32), jnp.zeros((num_episodes,), bool))
+    last = {k: zeros for k in final_info}
+    carry = (0, obs, state, zeros, jnp.zeros((num_episodes,), jnp.int32), jnp.zeros((num_episodes,), bool), last)
 
     def cond(c):
-        t, _, _, _, _, done = c
+        t, _, _, _, _, done, _ = c
         return (t < limit) & ~jnp.all(done)
 
     def body(c):
-        t, obs, state, ret, length, done = c
+        t, obs, state, ret, length, done, last = c
         k_act, k_step = jax.random.split(jax.random.fold_in(k_run, t))
         seen = state if use_state else obs
         actions = jax.vmap(act, in_axes=(None, 0, 0))(policy_params, seen, jax.random.split(k_act, num_episodes))
@@ -81,7 +87,9 @@ def evaluate(
         live = ~done
         ret = ret + jnp.where(live, ts.reward, 0.0)
         length = length + live.astype(jnp.int32)
-        return t + 1, ts.obs, ts.state, ret, length, done | ts.done
+        ends = live & ts.done
+        last = {k: jnp.where(ends, ts.info[k].astype(jnp.float32), v) for k, v in last.items()}
+        return t + 1, ts.obs, ts.state, ret, length, done | ts.done, last
 
-    _, _, _, returns, lengths, _ = jax.lax.while_loop(cond, body, carry)
-    return EvalResult(returns, lengths)
+    _, _, _, returns, lengths, _, last = jax.lax.while_loop(cond, body, carry)
+    return EvalResult(returns, lengths, last)
