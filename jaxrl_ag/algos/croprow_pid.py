@@ -10,7 +10,7 @@ mapped back to the action box by the env's linear maps (v in [0.1, 1.0], w in [-
 - `lidar_pid`: d and theta come from the 1081 ranges: returns are turned into points in the sensor frame,
   points within `lane_half_max` of the sensor's line of travel on each side (and beyond `lane_min`, which
   rules out soil returns in the lane) are fitted with one least-squares line per side, y = a + b x, and the
-  centre line is their mean: d = -(a_L + a_R)/2 - (b_L + b_R)/2 * x_mount, theta = -atan((b_L + b_R)/2). If a side
+  centre line is their mean: d = -(a_L + a_R)/2 + (b_L + b_R)/2 * x_mount, theta = -atan((b_L + b_R)/2). If a side
   has too few points, that side's line is the other side's shifted by `spacing_guess`.
 Gains are ours (hand-tuned on the planar base). Sums only, no matmul (TF32 on GPUs).
 """

@@ -92,7 +92,7 @@ class AircraftEnvParams(AircraftParams):
             lo, hi = (float(x) for x in getattr(self, name))
             if not lo <= hi:
                 raise ValueError(f"aircraft parameter {name} must be (low, high) with low <= high, got {(lo, hi)}")
-        if not float(self.z_floor) < float(self.reset_z[0]) and float(self.reset_z[1]) <= float(self.z_max):
+        if not (float(self.z_floor) < float(self.reset_z[0]) and float(self.reset_z[1]) <= float(self.z_max)):
             raise ValueError("reset_z must lie above z_floor and below z_max")
         if not float(self.reset_distance[0]) > float(self.capture_radius):
             raise ValueError("reset_distance must start beyond capture_radius")

@@ -109,6 +109,9 @@ class CropRowParams:
             raise ValueError("croprow lidar_dropout must be in [0, 1] and lidar_noise_std >= 0")
         if int(self.max_steps) < 1 or int(self.stall_steps) < 1:
             raise ValueError("croprow max_steps and stall_steps must be >= 1")
+        for name in ("v_star", "lambda_w", "lambda_c", "stall_cmd", "x0_max", "y0_max", "yaw0_max"):
+            if not float(getattr(self, name)) >= 0:
+                raise ValueError(f"croprow parameter {name} must be >= 0, got {getattr(self, name)}")
         if float(self.density_max) > 9.0:
             raise ValueError("croprow density_max must be <= 9 plants/m (static stalk slots and LiDAR window)")
         if float(self.plant_height_min) * (1 - float(self.height_var)) <= 0.32:
@@ -135,8 +138,11 @@ class CropRow(Env[CropRowState, CropRowParams]):
                  lidar_mode: str = "dense", n_sub: int = 10):
         if lidar_mode not in ("dense", "sparse"):
             raise ValueError(f"lidar_mode must be 'dense' or 'sparse', got {lidar_mode!r}")
-        if not row_length > 0 or int(window) < 8 or int(n_sub) < 1:
-            raise ValueError("croprow needs row_length > 0, window >= 8, n_sub >= 1")
+        # The LiDAR window must hold every stalk within its reach on either side at the densest field.
+        min_window = math.ceil(2 * (L.RANGE_MAX + 0.1) * 9.0) + 2
+        if not row_length > 0 or int(window) < min_window or int(n_sub) < 1:
+            raise ValueError(f"croprow needs row_length > 0, window >= {min_window} (stalks per row within the "
+                             f"LiDAR's {L.RANGE_MAX} m reach at 9 plants/m), n_sub >= 1")
         self.gt, self.planar, self.row_length = bool(gt), bool(planar), float(row_length)
         self.window, self.lidar_mode, self.n_sub = int(window), lidar_mode, int(n_sub)
         self.n_max = F.max_per_row(self.row_length, 9.0)
@@ -182,7 +188,9 @@ class CropRow(Env[CropRowState, CropRowParams]):
         dx, dy = cx - rb.x, cy - rb.y
         c, sn = jnp.cos(rb.yaw), jnp.sin(rb.yaw)
         px, py = c * dx + sn * dy, -sn * dx + c * dy
-        inside = (jnp.abs(px) <= M.CHASSIS_SIZE[0] / 2 + cr) & (jnp.abs(py) <= M.CHASSIS_SIZE[1] / 2 + cr) & cv
+        # footprint: the chassis box, widened to the wheels' outer edges (track / 2 + wheel radius = 0.245 m)
+        half_w = max(M.CHASSIS_SIZE[1] / 2, M.TRACK / 2 + M.WHEEL_RADIUS)
+        inside = (jnp.abs(px) <= M.CHASSIS_SIZE[0] / 2 + cr) & (jnp.abs(py) <= half_w + cr) & cv
         return jnp.any(inside)
 
     def _obs(self, s: CropRowState, params: CropRowParams, key: jax.Array) -> jax.Array:

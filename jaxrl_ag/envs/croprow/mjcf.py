@@ -2,7 +2,7 @@
 
 Robot (Unmanned Systems Technology magazine, issue 024, "In operation: EarthSense TerraSentia", p. 76:
 about 0.33 m wide, 0.52 m long, 0.33 m high, 13.6 kg, four wheels, skid-steer). Our choices where the
-source is silent: wheel radius 0.095 m, wheelbase 0.32 m, track 0.28 m (wheel centres), wheel mass 0.5 kg
+source is silent: wheel radius 0.095 m, wheelbase 0.20 m, track 0.30 m (wheel centres), wheel mass 0.5 kg
 each (chassis 11.6 kg, so 13.6 kg in all), chassis box 0.52 x 0.33 x 0.22 m from 0.08 to 0.30 m above the
 ground, LiDAR 0.22 m ahead of the centre and 0.25 m above the ground. Wheels are spheres (MJX collides
 sphere-plane; cylinder-hfield is unsupported, croprow.md sec. 3) on hinge joints driven by velocity

@@ -79,6 +79,10 @@ class GreenhouseParams:
             raise ValueError(f"greenhouse drain_frac must be in [0, 1), got {self.drain_frac}")
         if not -10.0 <= float(self.init_t_c) <= 45.0 or not 0.0 <= float(self.init_rh) <= 100.0:
             raise ValueError("greenhouse init_t_c must be in [-10, 45] degC and init_rh in [0, 100] %")
+        table = self.weather_table
+        if table is not None and table.num_rows * float(table.dt_s) < int(self.max_steps) * 3600.0:
+            raise ValueError(f"greenhouse weather_table covers {table.num_rows * float(table.dt_s) / 3600:.1f} h, "
+                             f"less than the season's max_steps={int(self.max_steps)} h")
 
 
 @struct.dataclass
