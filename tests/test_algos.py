@@ -175,3 +175,23 @@ def test_evaluate_keeps_each_episodes_last_info():
     fell = lengths < 500
     assert fell.sum() > 50
     assert np.all((np.abs(theta[fell]) > params.theta_threshold_radians) | (np.abs(x[fell]) > params.x_threshold))
+
+
+def test_gradient_mpc_costs_nothing_after_the_simulated_episode_ends():
+    """GradientMPC's objective counts only live steps: with cost 1 per step and a constant push that makes
+    the pole fall, the objective is the number of steps up to and including the one that terminates."""
+    from jaxrl_ag.algos.mpc import GradientMPC
+
+    env, params = jaxrl_ag.make("cartpole-continuous")
+    mpc = GradientMPC(env, horizon=60, iterations=1, cost=lambda ts: jnp.ones((), jnp.float32))
+    _, state = env.reset(jax.random.key(0), params)
+    seq = jnp.ones((60, 1))
+    objective = float(mpc.objective(params, state, seq, jax.random.key(1)))
+    s, steps = state, 0
+    for _ in range(60):
+        ts = env.step(jax.random.key(1), s, seq[0], params)
+        s, steps = ts.state, steps + 1
+        if bool(ts.done):
+            break
+    assert steps < 60, "the constant push should end the episode inside the horizon"
+    assert objective == steps

@@ -234,13 +234,18 @@ class GradientMPC:
             raise ValueError("GradientMPC needs horizon >= 1, iterations >= 1 and learning_rate > 0")
 
     def objective(self, env_params: Any, state: Any, seq: jax.Array, key: jax.Array) -> jax.Array:
-        """Total cost of `seq` (horizon, *action_shape) from `state`, minus the terminal value."""
+        """Total cost of `seq` (horizon, *action_shape) from `state`, minus the terminal value. Steps after the
+        simulated episode ends (terminated or truncated) cost nothing, and the terminal value is that of the
+        last state before the end (as MPPI's rollouts)."""
 
-        def step(s, a):
+        def step(carry, a):
+            s, done = carry
             ts = self.env.step(key, s, a, env_params)
-            return ts.state, self.cost(ts)
+            cost = jnp.where(done, 0.0, self.cost(ts))
+            s = jax.tree.map(lambda old, new: jnp.where(done, old, new), s, ts.state)
+            return (s, done | ts.done), cost
 
-        final, costs = jax.lax.scan(step, state, seq)
+        (final, _), costs = jax.lax.scan(step, (state, jnp.zeros((), bool)), seq)
         total = costs.sum()
         if self.terminal_value is not None:
             total = total - self.terminal_value(final)
