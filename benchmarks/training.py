@@ -56,19 +56,25 @@ SWEEP = {
 XLA_CHOICES = {"library": COMPILER_OPTIONS, "none": {}}
 
 
+def compile_and_run(train, keys, xla: str):
+    """`jit(vmap(train))` compiled with the `xla` options, then called once on `keys`.
+    Returns (output, trace_s, compile_s (tracing included), run_s)."""
+    fn = jax.jit(jax.vmap(train))
+    t = time.perf_counter()
+    lowered = fn.lower(keys)
+    trace_s = time.perf_counter() - t
+    compiled = lowered.compile(compiler_options=XLA_CHOICES[xla])
+    compile_s = time.perf_counter() - t
+    t = time.perf_counter()
+    out = jax.block_until_ready(compiled(keys))
+    return out, trace_s, compile_s, time.perf_counter() - t
+
+
 def run_ours(name: str, algo: str, cfg, seeds: int, eval_episodes: int, xla: str = "library") -> dict:
     spec = get(algo)
     make_train, make_act = spec.make_train, spec.make_act
     keys = jax.random.split(jax.random.key(0), seeds)
-    fn = jax.jit(jax.vmap(make_train(cfg)))
-    t = time.perf_counter()
-    lowered = fn.lower(keys)
-    lower_s = time.perf_counter() - t
-    compiled = lowered.compile(compiler_options=XLA_CHOICES[xla])
-    compile_s = time.perf_counter() - t
-    t = time.perf_counter()
-    result = jax.block_until_ready(compiled(keys))
-    run_s = time.perf_counter() - t
+    result, lower_s, compile_s, run_s = compile_and_run(make_train(cfg), keys, xla)
     final = np.asarray(result.eval.returns).mean(axis=1)
 
     env, env_params = make(cfg.env, **cfg.env_params)
@@ -117,15 +123,7 @@ def run_rejax(algo: str, seeds: int, xla: str = "none") -> dict:
     cls = {"ppo": rejax.PPO, "dqn": rejax.DQN}[algo]
     agent = cls.create(**{k: (dict(v) if isinstance(v, dict) else v) for k, v in REJAX_CONFIGS[algo].items()})
     keys = jax.random.split(jax.random.PRNGKey(0), seeds)
-    fn = jax.jit(jax.vmap(agent.train))
-    t = time.perf_counter()
-    lowered = fn.lower(keys)
-    lower_s = time.perf_counter() - t
-    compiled = lowered.compile(compiler_options=XLA_CHOICES[xla])
-    compile_s = time.perf_counter() - t
-    t = time.perf_counter()
-    _, (lengths, returns) = jax.block_until_ready(compiled(keys))
-    run_s = time.perf_counter() - t
+    (_, (lengths, returns)), lower_s, compile_s, run_s = compile_and_run(agent.train, keys, xla)
     final = np.asarray(returns)[:, -1].mean(-1)  # last evaluation, 128 episodes per seed
     return {"impl": "rejax-0.1.3", "variant": "published", "algo": algo, "xla": xla, "seeds": seeds,
             "env_steps": REJAX_CONFIGS[algo]["total_timesteps"], "compile_s": round(compile_s, 2),
