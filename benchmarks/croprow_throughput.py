@@ -175,14 +175,19 @@ def main(argv=None) -> int:
     tag = args.tag or re.sub(r"[^A-Za-z0-9]+", "_", getattr(dev, "device_kind", dev.platform)).strip("_")
     if args.smoke:
         tag += "_smoke"
-        sizes, steps, lidar_sizes, ray_sizes = [8], 3, [8], [4]
-        env_cfgs = [(False, "sparse")]
-        pid_cfgs = [(True, True, 4, 60)]
+        steps = 3
+        jobs = [("env", False, "sparse", 8), ("pid", True, True, 4, 60), ("lidar", "sparse", 8),
+                ("mjx_ray", True, 4)]
     else:
-        sizes, steps, lidar_sizes, ray_sizes = [1024, 8192, 32768], 20, [8192, 32768], [256, 1024, 4096]
-        env_cfgs = [(False, "dense"), (False, "sparse"), (True, "dense"), (True, "sparse")]
-        pid_cfgs = [(True, False, 100, 3000), (False, False, 100, 3000), (True, True, 100, 3000),
-                    (False, True, 100, 3000)]
+        # Most wanted first (the goals), so that a session cut short still has them.
+        steps = 20
+        jobs = [("env", False, "sparse", 8192), ("pid", True, False, 100, 3000), ("lidar", "sparse", 32768),
+                ("lidar", "dense", 32768), ("env", False, "dense", 8192), ("env", False, "sparse", 32768),
+                ("mjx_ray", False, 1024), ("mjx_ray", True, 1024), ("pid", False, False, 100, 3000),
+                ("env", False, "sparse", 1024), ("env", True, "sparse", 8192), ("env", True, "dense", 8192),
+                ("env", True, "sparse", 32768), ("pid", True, True, 100, 3000), ("pid", False, True, 100, 3000),
+                ("lidar", "sparse", 8192), ("lidar", "dense", 8192), ("mjx_ray", True, 256),
+                ("mjx_ray", True, 4096), ("env", False, "dense", 32768), ("env", False, "dense", 1024)]
     args.out.mkdir(parents=True, exist_ok=True)
     res = {"device": str(dev.device_kind if hasattr(dev, "device_kind") else dev), "jax": jax.__version__,
            "env": [], "lidar": [], "mjx_ray_env": [], "pid": []}
@@ -192,31 +197,24 @@ def main(argv=None) -> int:
         out_json.write_text(json.dumps(res, indent=1))
 
     t_all = time.perf_counter()
-    for planar, mode in env_cfgs:
-        for n in sizes:
-            print(f"env planar={planar} lidar={mode} n_envs={n}", flush=True)
+    for job in jobs:
+        kind, *a = job
+        print(f"{kind} {a}", flush=True)
+        if kind == "env":
+            planar, mode, n = a
             r = _safe(env_throughput, CropRow(planar=planar, lidar_mode=mode), n, steps)
             res["env"].append({"planar": planar, "lidar_mode": mode, "n_envs": n, **r})
-            print("  ", r, flush=True)
-            save()
-    for mode in ("dense", "sparse") if not args.smoke else ("sparse",):
-        for n in lidar_sizes:
-            print(f"lidar alone {mode} n_envs={n}", flush=True)
+        elif kind == "lidar":
+            mode, n = a
             r = _safe(lidar_throughput, CropRow(planar=True, lidar_mode=mode), n)
             res["lidar"].append({"lidar_mode": mode, **r})
-            print("  ", r, flush=True)
-            save()
-    for planar in (True, False) if not args.smoke else (True,):
-        for n in ray_sizes:
-            print(f"env with mjx.ray LiDAR planar={planar} n_envs={n}", flush=True)
+        elif kind == "mjx_ray":
+            planar, n = a
             r = _safe(env_throughput, CropRowMJXRay(planar=planar), n, max(2, steps // 4), 2)
             res["mjx_ray_env"].append({"planar": planar, **r})
-            print("  ", r, flush=True)
-            save()
-    for gt, planar, nf, st in pid_cfgs:
-        print(f"PID gt={gt} planar={planar} fields={nf}", flush=True)
-        r = _safe(pid_completion, gt, planar, nf, st)
-        res["pid"].append(r)
+        else:
+            r = _safe(pid_completion, *a)
+            res["pid"].append(r)
         print("  ", r, flush=True)
         save()
     res["total_s"] = time.perf_counter() - t_all

@@ -6,12 +6,14 @@
 #   SECTIONS="cartpole-throughput cartpole-training" bash benchmarks/gpu_run.sh
 #
 # Sections run in the order given (default: all below). Each step has its own time limit so that one slow
-# step cannot take the rest down.
+# step cannot take the rest down. The device tool returns at most 8 files, so the benchmarks write to $RES and
+# after each section everything there is packed into $OUT/results.tgz (the log goes to $OUT/gpu_run.log).
 set -u
 export PYTHONUNBUFFERED=1
 OUT=${OUT:-benchmarks/results/gpu}
+RES=${RES:-/tmp/gpu_results}
 SECTIONS=${SECTIONS:-cartpole-throughput cartpole-training croprow greenhouse aircraft croprow-lidar-test cartpole-training-xla cartpole-variants cartpole-table tests}
-mkdir -p "$OUT"
+mkdir -p "$OUT" "$RES"
 for dir in .whl .whl_mjx; do
   if ls $dir/*.whl >/dev/null 2>&1; then
     python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade --target /tmp/site \
@@ -23,26 +25,26 @@ TAG=${TAG:-$(python3 -c "import jax; print(jax.devices()[0].device_kind.replace(
 step() { local limit=$1; shift; echo "== $*"; timeout "$limit" "$@" || echo "!! rc=$? for: $*"; }
 cartpole-throughput() {
   step 80 python3 benchmarks/throughput.py --envs cartpole --batch-sizes 8192,65536,262144 \
-    --numpy-max-batch 8192 --out "$OUT" --tag "$TAG" --overwrite
+    --numpy-max-batch 8192 --out "$RES" --tag "$TAG" --overwrite
 }
 cartpole-variants() {
   step 100 python3 benchmarks/throughput_variants.py ${VARIANT_SIZES:-262144}
-  step 60 python3 benchmarks/throughput_profile.py 262144 --dump "$OUT/hlo"
+  step 60 python3 benchmarks/throughput_profile.py 262144 --dump "$RES/hlo"
 }
 cartpole-training() {
-  step 200 python3 benchmarks/training.py --algos dqn,ppo --isolate --out "$OUT" --tag "$TAG" --overwrite
+  step 200 python3 benchmarks/training.py --algos dqn,ppo --isolate --out "$RES" --tag "$TAG" --overwrite
 }
 cartpole-training-ppo() {  # the PPO row alone (ours and rejax), for a short session
-  step 80 python3 benchmarks/training.py --algos ppo --isolate --out "$OUT" --tag "$TAG-ppo" --overwrite
+  step 80 python3 benchmarks/training.py --algos ppo --isolate --out "$RES" --tag "$TAG-ppo" --overwrite
 }
 cartpole-training-xla() {  # the library's compile options against XLA's defaults
-  step 60 python3 benchmarks/training.py --algos ppo --peers none --xla none --isolate --out "$OUT" \
+  step 60 python3 benchmarks/training.py --algos ppo --peers none --xla none --isolate --out "$RES" \
     --tag "$TAG-xla-defaults" --overwrite
 }
-cartpole-table() { step 150 python3 benchmarks/cartpole_table.py --out "$OUT" --tag "$TAG" --overwrite; }
-aircraft() { step 100 python3 benchmarks/aircraft_capacity.py --out "$OUT"; }
-greenhouse() { step 110 python3 benchmarks/greenhouse_throughput.py --sizes ${GH_SIZES:-1024 16384 100000 131072} --out "$OUT"; }
-croprow() { step 170 python3 benchmarks/croprow_throughput.py --out "$OUT"; }
+cartpole-table() { step 150 python3 benchmarks/cartpole_table.py --out "$RES" --tag "$TAG" --overwrite; }
+aircraft() { step 90 python3 benchmarks/aircraft_capacity.py --out "$RES"; }
+greenhouse() { step 100 python3 benchmarks/greenhouse_throughput.py --sizes ${GH_SIZES:-1024 16384 100000 131072} --out "$RES"; }
+croprow() { step 200 python3 benchmarks/croprow_throughput.py --out "$RES"; }
 croprow-lidar-test() {  # the LiDAR against MuJoCo's mj_ray on the GPU (TF32 would break it)
   step 90 python3 -m pytest -q -p no:cacheprovider tests/test_croprow.py -k "mj_ray or noise"
 }
@@ -50,5 +52,5 @@ tests() { step 150 python3 -m pytest -q -p no:cacheprovider tests/test_env_contr
 {
   nvidia-smi -L
   python3 -c "import jax, flax, optax; print('jax', jax.__version__, 'flax', flax.__version__, 'optax', optax.__version__, jax.devices())"
-  for section in $SECTIONS; do "$section"; done
+  for section in $SECTIONS; do "$section"; tar czf "$OUT/results.tgz" -C "$RES" .; done
 } 2>&1 | tee "$OUT/gpu_run.log"
