@@ -225,25 +225,76 @@ def test_target_arc_is_exact():
 
 
 # ------------------------------------------------------------------------------------------------------ the env
+def ref_target_step(t, p):
+    """The target's exact constant-turn arc over one tick in float64: t (N, 7) = x, y, z, v, heading,
+    turn_rate, climb_rate (deg, deg/s, m/s)."""
+    x, y, z, v, hd, turn, climb = t.astype(np.float64).T
+    w = np.radians(turn)
+    # Position = integral of v (sin, cos)(h0 + w s) ds over [0, dt], in closed form (the straight line at w = 0).
+    h0 = np.radians(hd)
+    safe = np.where(w == 0, 1.0, w)
+    dx = np.where(w == 0, v * p.dt * np.sin(h0), v * (np.cos(h0) - np.cos(h0 + w * p.dt)) / safe)
+    dy = np.where(w == 0, v * p.dt * np.cos(h0), v * (np.sin(h0 + w * p.dt) - np.sin(h0)) / safe)
+    return np.stack([x + dx, y + dy, np.clip(z + climb * p.dt, p.target_z[0], p.target_z[1])], 1)
+
+
+def ref_costs(air0, tgt0, prev, a, p):
+    """The pilot model's per-step cost terms (env.py docstring) in float64 from the states before the step:
+    air0 (N, 8) as `ref_step`, tgt0 (N, 7) as `ref_target_step`, prev and a (N, 4) normalised actions."""
+    air1 = ref_step(air0, a, p)
+    tpos0, tpos1 = tgt0[:, :3].astype(np.float64), ref_target_step(tgt0, p)
+    rel0, rel1 = tpos0 - air0[:, :3].astype(np.float64), tpos1 - air1[:, :3]
+    dist = np.linalg.norm(rel1, axis=1)
+    d = rel1 - rel0
+    s = np.clip(-np.sum(rel0 * d, 1) / np.maximum(np.sum(d * d, 1), 1e-6), 0, 1)
+    captured = np.linalg.norm(rel0 + s[:, None] * d, axis=1) <= p.capture_radius
+    out = ((air1[:, 2] < p.z_floor) | (dist > p.max_distance)) & ~captured
+    return {
+        "cost_distance": p.w_distance * dist / p.distance_scale,
+        "cost_input": p.w_input * np.mean((np.clip(a, -1, 1) - prev) ** 2, axis=1),
+        "cost_fuel": p.w_fuel * (air1[:, 7] - air0[:, 7].astype(np.float64)),
+        "cost_level": p.w_level * (np.abs(air1[:, 5]) + np.abs(air1[:, 6])) / 90.0,
+        "cost_terminal": np.where(out, p.crash_penalty, 0.0),
+    }
+
+
 def test_reward_is_minus_the_cost_terms_and_info():
     env, p = jaxrl_ag.make("aircraft")
-    obs, s = env.reset(jax.random.key(0), p)
-    chex.assert_shape(obs, (OBS_DIM,))
-    a = jnp.array([0.3, 1.0, 0.5, -0.2])
-    s = s.replace(env_state=s.env_state.replace(aircraft=s.env_state.aircraft.replace(pitch=jnp.float32(0.0))))
-    ts = env.step(jax.random.key(1), s, a, p)
-    terms = ["cost_distance", "cost_input", "cost_fuel", "cost_level", "cost_terminal"]
-    np.testing.assert_allclose(-float(ts.reward), sum(float(ts.info[k]) for k in terms), rtol=1e-6)
+    n = 64
+    obs, s = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(jax.random.key(0), n), p)
+    chex.assert_shape(obs, (n, OBS_DIM))
+    # Random pilots, some aircraft put in a dive near the ground (they crash this tick: the terminal term).
+    a = jax.random.uniform(jax.random.key(1), (n, 4), minval=-1.0, maxval=1.0)
+    e = s.env_state.aircraft
+    dive = jnp.arange(n) % 8 == 0
+    # (Fuel stays at reset's 0: the env's fuel_step is a float32 difference of the accumulated fuel, which
+    # after 500 kg burned carries ~3e-5 kg of rounding, 1e-4 of a tick's burn.)
+    e = e.replace(z=jnp.where(dive, 150.0, e.z), pitch=jnp.where(dive, -60.0, e.pitch))
+    s = s.replace(env_state=s.env_state.replace(aircraft=e))
+    ts = jax.vmap(env.step, in_axes=(None, 0, 0, None))(jax.random.key(3), s, a, p)
+    # An independent float64 computation of the cost from the states before the step and the params' weights.
+    t = s.env_state.target
+    tgt0 = np.stack([np.asarray(getattr(t, f), np.float64)
+                     for f in ("x", "y", "z", "v", "heading", "turn_rate", "climb_rate")], 1)
+    prev = np.asarray(s.env_state.prev_action, np.float64)
+    ref = ref_costs(from_state(e), tgt0, prev, np.asarray(a, np.float64), p)
+    total = sum(ref.values())
+    terms = list(ref)
+    crashed = ref["cost_terminal"] > 0
+    assert crashed.sum() == dive.sum() and np.all(crashed == np.asarray(ts.info["crashed"]))  # both cases seen
+    assert np.all(ref["cost_level"] > 0) and np.all(ref["cost_input"] > 0)  # every term is exercised
+    np.testing.assert_allclose(-np.asarray(ts.reward, np.float64), total, rtol=1e-5)
+    for k in terms:  # and each term of the info against its reference
+        np.testing.assert_allclose(np.asarray(ts.info[k], np.float64), ref[k], rtol=1e-5, atol=1e-6, err_msg=k)
     for k in ("distance", "fuel_burned", "captured", *terms):
         assert k in ts.info
-    prev = np.asarray(s.env_state.prev_action)
-    np.testing.assert_allclose(float(ts.info["cost_input"]), np.mean((np.asarray(a) - prev) ** 2), rtol=1e-6)
-    # Full afterburner for a tick burns sfc_full * T_full(z) / 3600 kg.
-    z = float(s.env_state.aircraft.z)
+    # One aircraft at full afterburner for a tick burns sfc_full * T_full(z) / 3600 kg.
+    ts1 = env.step(jax.random.key(1), jax.tree.map(lambda x: x[1], s), jnp.array([0.3, 1.0, 0.5, -0.2]), p)
+    z = float(e.z[1])
     expect = P.sfc_full * float(dyn.thrust(jnp.float32(2), jnp.float32(z), P)) / 1000 / 3600
     # (rtol: the 5.6-g pull climbs during the tick, and the flow falls with the density.)
-    np.testing.assert_allclose(float(ts.info["fuel_burned"]), expect, rtol=2e-3)
-    np.testing.assert_allclose(float(ts.info["cost_fuel"]), P.w_fuel * float(ts.info["fuel_burned"]), rtol=1e-6)
+    np.testing.assert_allclose(float(ts1.info["fuel_burned"]), expect, rtol=2e-3)
+    np.testing.assert_allclose(float(ts1.info["cost_fuel"]), P.w_fuel * float(ts1.info["fuel_step"]), rtol=1e-6)
 
 
 def test_observation_is_order_one_over_resets():
