@@ -335,6 +335,23 @@ def test_params_validated():
         CropRow(lidar_mode="fast")
 
 
+def test_start_beyond_row_end_rejected():
+    """x0_max (a param) is checked against row_length (a static setting) by make and by reset."""
+    import jaxrl_ag
+
+    with pytest.raises(ValueError, match="x0_max .* row_length"):
+        jaxrl_ag.make("croprow-gt", planar=True, row_length=3.0)  # the default x0_max = 4 m
+    with pytest.raises(ValueError, match="x0_max .* row_length"):
+        jaxrl_ag.make("croprow", planar=True, lidar_mode="sparse", row_length=30.0, x0_max=30.0)
+    env, p = jaxrl_ag.make("croprow-gt", planar=True, row_length=10.0, x0_max=9.5)  # just inside: accepted
+    assert float(p.x0_max) < env.unwrapped.row_length
+    short = CropRow(gt=True, planar=True, row_length=3.0)
+    with pytest.raises(ValueError, match="x0_max .* row_length"):  # the reset boundary, default params
+        short.reset(jax.random.key(0))
+    with pytest.raises(ValueError, match="x0_max .* row_length"):  # given params
+        env.unwrapped.reset(jax.random.key(0), p.replace(x0_max=12.0))
+
+
 # --- references ---------------------------------------------------------------------------------------------
 
 

@@ -204,6 +204,27 @@ class CropRow(Env[CropRowState, CropRowParams]):
         return jnp.clip(jnp.nan_to_num(r / L.RANGE_MAX, nan=1.0), 0.0, 1.0).astype(jnp.float32)
 
     # -- contract -------------------------------------------------------------------------------------------
+    def check_params(self, params: CropRowParams) -> None:
+        """Raise `ValueError` unless `params` suit this env: `params.validate()` plus the checks against the
+        static settings (x0_max < row_length: an episode must start before the row's end). `jaxrl_ag.make`
+        and `reset` (on concrete, untraced params) call it."""
+        params.validate()
+        x0_max = float(np.max(np.asarray(params.x0_max)))
+        if not x0_max < self.row_length:
+            raise ValueError(f"croprow x0_max ({x0_max} m) must be < row_length ({self.row_length} m): the episode "
+                             "would start beyond the row's end")
+
+    def reset(self, key: jax.Array, params: CropRowParams | None = None) -> tuple[jax.Array, CropRowState]:
+        """`Env.reset` (jitted), after `check_params` where params are concrete. Under a caller's `jit`/`vmap`
+        over params, and behind a wrapper (wrappers' `reset` is jitted), they are tracers and cannot be checked
+        here: `make` checks them, or call `check_params` before."""
+        p = self.default_params if params is None else params
+        if not any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree.leaves(p)):
+            self.check_params(p)
+        return Env.reset(self, key, params)
+
+    reset.__wrapped_jit__ = True  # Env.reset is the jitted one; keep this Python check outside the jit
+
     def reset_env(self, key: jax.Array, params: CropRowParams) -> tuple[jax.Array, CropRowState]:
         k_field, k_x, k_y, k_yaw, k_obs = jax.random.split(key, 5)
         f = F.sample_field(k_field, params.field, self.row_length, self.n_max)
