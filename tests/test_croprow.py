@@ -390,3 +390,43 @@ def test_gt_pid_completes_short_rows(planar_gt):
 
     comp = np.asarray(jax.vmap(run)(jax.random.split(jax.random.key(99), 32)))
     assert comp.all()
+
+
+def test_lidar_pid_keeps_the_lane_for_30_s():
+    """Closed loop from the LiDAR alone: the row-line PD keeps 4 robots (4 fields, rough soil, start offsets up
+    to 0.1 m and 0.15 rad) in the lane for 300 steps (30 s) at ~v_ref; open-loop straight driving, a constant
+    turn and standing still (v_min) on the same starts each fail (collision, or far too little distance)."""
+    from jaxrl_ag.algos.croprow_pid import PIDGains, lidar_pid
+
+    env = CropRow(gt=False, planar=True, lidar_mode="sparse")
+    p = env.default_params.replace(y0_max=0.1, yaw0_max=0.15)
+    g = PIDGains()
+    steps = 300
+    # policy 0: LiDAR PID; 1: full speed straight ahead (open loop); 2: full speed, constant 0.18 rad/s turn;
+    # 3: the slowest speed straight ahead (do nothing)
+    const = jnp.array([[0.0, 0.0], [1.0, 0.0], [1.0, 0.2], [-1.0, 0.0]], jnp.float32)
+
+    def one(key, pol):
+        obs, s = env.reset(key, p)
+
+        def body(c, k):
+            s, obs, done = c
+            a = jnp.where(pol == 0, lidar_pid(g, obs, k), const[pol])
+            ts = env.step(k, s, a, p)
+            keep = lambda new, old: jax.tree.map(lambda u, w: jnp.where(done, w, u), new, old)  # noqa: E731
+            return (keep(ts.state, s), ts.obs, done | ts.terminated), (jnp.abs(ts.state.robot.y), ts.info["collision"])
+
+        (s, _, done), (ay, coll) = jax.lax.scan(body, (s, obs, jnp.zeros((), bool)), jax.random.split(key, steps))
+        return done, coll.any(), s.robot.x - s.x0, ay.max()
+
+    keys = jnp.repeat(jax.random.split(jax.random.key(21), 4), 4, axis=0)  # 4 fields x 4 policies
+    pols = jnp.tile(jnp.arange(4), 4)
+    done, coll, dist, ymax = (np.asarray(a).reshape(4, 4) for a in jax.jit(jax.vmap(one))(keys, pols))
+    chex.assert_tree_all_finite(dist)
+    need = 0.8 * g.v_ref * steps * 0.1  # m: 80 % of v_ref * 30 s (the command lag and steering cost ~0.2 %)
+    pid = (slice(None), 0)
+    assert not done[pid].any() and not coll[pid].any(), (done, coll)
+    assert np.all(dist[pid] > need), dist[pid]
+    assert np.all(ymax[pid] < 0.15), ymax[pid]  # it centres: |y| stays well inside the d_max = 0.5 m lane
+    failed = done[:, 1:] | (dist[:, 1:] < need)
+    assert failed.all(), (done, dist)
