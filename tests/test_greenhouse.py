@@ -239,3 +239,41 @@ def test_closed_cold_greenhouse_keeps_co2_positive():
     ppm = np.asarray(run(jax.random.key(0)))
     assert np.isfinite(ppm).all()
     assert ppm.min() > 10.0 and ppm.max() < 2000.0
+
+
+def test_gradient_mpc_beats_the_recipe_over_48_h():
+    """The MPC reference's planner (GradientMPC on the true model, recipe warm start, crop terminal value), cut
+    to a 6-h horizon and 5 Adam steps, re-planning every hour for 48 h from day 30 of 4 recipe seasons (4
+    weathers): more reward (net profit) than the recipe on every greenhouse, and not by starving the crop (the
+    crop value left at the end is no lower)."""
+    from jaxrl_ag.algos.baselines import greenhouse_recipe_plan
+    from jaxrl_ag.algos.mpc import GradientMPC
+
+    n, hours = 4, 48
+    value = ge.greenhouse_terminal_value(PARAMS)
+    act = GradientMPC(ENV, horizon=6, iterations=5, terminal_value=value).policy(
+        warm_start=greenhouse_recipe_plan(ENV, PARAMS))
+
+    @jax.jit
+    def run(key):
+        key0 = jax.random.key(0)
+
+        def rollout(s, policy, length):
+            def body(s, _):
+                ts = ENV.step(key0, s, policy(s), PARAMS)
+                return ts.state, ts.reward
+
+            return jax.lax.scan(body, s, None, length=length)
+
+        recipe = lambda s: greenhouse_recipe(None, ENV.obs(s, PARAMS), key0)  # noqa: E731
+        s0, _ = rollout(ENV.reset(key, PARAMS)[1], recipe, 30 * 24)
+        s_rec, r_rec = rollout(s0, recipe, hours)
+        s_mpc, r_mpc = rollout(s0, lambda s: act(PARAMS, s, key0), hours)
+        return r_rec.sum(), r_mpc.sum(), value(s_rec), value(s_mpc)
+
+    out = jax.vmap(run)(jax.random.split(jax.random.key(3), n))
+    r_rec, r_mpc, v_rec, v_mpc = (np.asarray(a, np.float64) for a in out)
+    chex.assert_tree_all_finite((r_rec, r_mpc, v_rec, v_mpc))
+    assert np.all(r_rec > 0.2), r_rec  # mid-season: the recipe is harvesting at a profit
+    assert np.all(r_mpc > 1.1 * r_rec), (r_mpc, r_rec)  # measured: +23 to +28 %
+    assert np.all(v_mpc >= v_rec), (v_mpc, v_rec)
