@@ -1,7 +1,8 @@
 """Short video of the crop-row robot from MuJoCo's renderer (needs an OpenGL backend: MUJOCO_GL=egl on a GPU
-machine; on a headless box without EGL/OSMesa MuJoCo cannot create a context and this script says so).
+machine, or OSMesa on a headless CPU box; without either MuJoCo cannot create a context and this script says so).
 
     MUJOCO_GL=egl python benchmarks/croprow_video.py --out benchmarks/results
+    apt-get install libosmesa6 && MUJOCO_GL=osmesa PYOPENGL_PLATFORM=osmesa python benchmarks/croprow_video.py
 
 Drives the wheeled robot with the GT PID for `--seconds` on one field, exports the scene once with
 `CropRow.to_mjcf` (the robot as a free body), and renders a chase-camera frame per control step by
