@@ -12,7 +12,7 @@ set -u
 export PYTHONUNBUFFERED=1
 OUT=${OUT:-benchmarks/results/gpu}
 RES=${RES:-/tmp/gpu_results}
-SECTIONS=${SECTIONS:-cartpole-throughput cartpole-training croprow greenhouse aircraft croprow-lidar-test cartpole-training-xla cartpole-variants cartpole-table tests}
+SECTIONS=${SECTIONS:-croprow-profile croprow greenhouse cartpole-throughput cartpole-training aircraft croprow-lidar-test cartpole-training-xla cartpole-variants cartpole-profile cartpole-table tests}
 mkdir -p "$OUT" "$RES"
 for dir in .whl .whl_mjx; do
   if ls $dir/*.whl >/dev/null 2>&1; then
@@ -27,10 +27,8 @@ cartpole-throughput() {
   step 80 python3 benchmarks/throughput.py --envs cartpole --batch-sizes 8192,65536,262144 \
     --numpy-max-batch 8192 --out "$RES" --tag "$TAG" --overwrite
 }
-cartpole-variants() {
-  step 100 python3 benchmarks/throughput_variants.py ${VARIANT_SIZES:-262144}
-  step 60 python3 benchmarks/throughput_profile.py 262144 --dump "$RES/hlo"
-}
+cartpole-variants() { step ${VARIANT_LIMIT:-100} python3 benchmarks/throughput_variants.py ${VARIANT_SIZES:-262144}; }
+cartpole-profile() { step 60 python3 benchmarks/throughput_profile.py 262144 --dump "$RES/hlo"; }
 cartpole-training() {
   step 200 python3 benchmarks/training.py --algos dqn,ppo --isolate --out "$RES" --tag "$TAG" --overwrite
 }
@@ -43,8 +41,14 @@ cartpole-training-xla() {  # the library's compile options against XLA's default
 }
 cartpole-table() { step 150 python3 benchmarks/cartpole_table.py --out "$RES" --tag "$TAG" --overwrite; }
 aircraft() { step 90 python3 benchmarks/aircraft_capacity.py --out "$RES"; }
-greenhouse() { step 100 python3 benchmarks/greenhouse_throughput.py --sizes ${GH_SIZES:-1024 16384 100000 131072} --out "$RES"; }
-croprow() { step 200 python3 benchmarks/croprow_throughput.py --out "$RES"; }
+greenhouse() {
+  step ${GH_LIMIT:-200} python3 benchmarks/greenhouse_throughput.py --sizes ${GH_SIZES:-1024 16384 100000 131072} \
+    --substeps ${GH_SUBSTEPS:-12} --repeats ${GH_REPEATS:-2} --out "$RES"
+}
+croprow() { step ${CROPROW_LIMIT:-200} python3 benchmarks/croprow_throughput.py --out "$RES"; }
+croprow-profile() {  # the env step split into physics, LiDAR, reset, contact
+  step 80 python3 benchmarks/croprow_profile.py --n-envs 8192 --json "$RES/croprow_profile_8192.json"
+}
 croprow-lidar-test() {  # the LiDAR against MuJoCo's mj_ray on the GPU (TF32 would break it)
   step 90 python3 -m pytest -q -p no:cacheprovider tests/test_croprow.py -k "mj_ray or noise"
 }

@@ -99,6 +99,8 @@ def main() -> None:
     ap.add_argument("--smoke", action="store_true")
     ap.add_argument("--out", default=os.path.join(HERE, "results"))
     ap.add_argument("--tag", default=None)
+    ap.add_argument("--substeps", type=int, nargs="+", default=[12],
+                    help="RK4 sub-steps per hour to measure (the env's constructor argument; default 12)")
     ap.add_argument("--unroll", choices=["auto", "0", "1"], default="auto",
                     help="unroll the sub-step and RK4-stage loops (auto: on GPU/TPU; fewer, larger kernels there)")
     args = ap.parse_args()
@@ -106,30 +108,38 @@ def main() -> None:
 
     import jaxrl_ag
 
-    env, params = jaxrl_ag.make("greenhouse", unroll=unroll)
+    env, params = jaxrl_ag.make("greenhouse", unroll=unroll, substeps=args.substeps[0])
     base = env.unwrapped
     steps = args.steps or int(params.max_steps)
     if args.smoke:
         args.sizes, steps, args.scipy_hours, args.repeats = [64, 256], 48, 6, 1
     device = jax.devices()[0].device_kind
     tag = args.tag or ("cpu-2core" if device == "cpu" and (os.cpu_count() or 0) <= 2 else device.replace(" ", "_"))
+    os.makedirs(args.out, exist_ok=True)
+    stem = os.path.join(args.out, f"greenhouse_throughput_{tag}" + ("_smoke" if args.smoke else ""))
     rows = []
-    fn = season_fn(base, params, steps)
-    for n in args.sizes:
-        keys = jax.random.split(jax.random.key(n), n)
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn(keys))
-        first = time.perf_counter() - t0
-        best = np.inf
-        for _ in range(args.repeats):
+    for substeps in args.substeps:
+        sub_env = jaxrl_ag.make("greenhouse", unroll=unroll, substeps=substeps)[0].unwrapped
+        fn = season_fn(sub_env, params, steps)
+        for n in args.sizes:
+            keys = jax.random.split(jax.random.key(n), n)
             t0 = time.perf_counter()
-            fw = jax.block_until_ready(fn(keys))
-            best = min(best, time.perf_counter() - t0)
-        row = {"greenhouses": n, "hours": steps, "wall_s": round(best, 3), "first_call_s": round(first, 1),
-               # full-season equivalents per second (= greenhouses / wall when steps is the whole season)
-               "seasons_per_s": n * steps / int(params.max_steps) / best, "cum_fw_mean": float(np.mean(np.asarray(fw)))}
-        rows.append(row)
-        print(json.dumps(row), flush=True)
+            jax.block_until_ready(fn(keys))
+            first = time.perf_counter() - t0
+            best = np.inf
+            for _ in range(args.repeats):
+                t0 = time.perf_counter()
+                fw = jax.block_until_ready(fn(keys))
+                best = min(best, time.perf_counter() - t0)
+            row = {"greenhouses": n, "substeps": substeps, "unroll": unroll, "hours": steps, "wall_s": round(best, 3),
+                   "first_call_s": round(first, 1),
+                   # full-season equivalents per second (= greenhouses / wall when steps is the whole season)
+                   "seasons_per_s": n * steps / int(params.max_steps) / best,
+                   "cum_fw_mean": float(np.mean(np.asarray(fw)))}
+            rows.append(row)
+            print(json.dumps(row), flush=True)
+            with open(stem + ".json", "w") as f:  # after every row: a run cut short keeps what it measured
+                json.dump({"device": device, "jax": jax.__version__, "rows": rows}, f, indent=1)
     peer = None
     if not args.no_scipy:
         try:
@@ -143,8 +153,6 @@ def main() -> None:
     if acc:
         print(json.dumps({"accuracy": acc}), flush=True)
 
-    os.makedirs(args.out, exist_ok=True)
-    stem = os.path.join(args.out, f"greenhouse_throughput_{tag}" + ("_smoke" if args.smoke else ""))
     with open(stem + ".csv", "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=list(rows[0]))
         w.writeheader()
@@ -153,9 +161,11 @@ def main() -> None:
         json.dump({"device": device, "jax": jax.__version__, "rows": rows, "scipy": peer, "accuracy": acc}, f,
                   indent=1)
     lines = [f"# Greenhouse throughput ({device}, jax {jax.__version__}; {steps} h seasons, recipe policy, "
-             f"{base.substeps} RK4 sub-steps per hour)", "",
-             "| greenhouses | wall s (best of repeats) | seasons/s | first call s (compile) |", "|---|---|---|---|"]
-    lines += [f"| {r['greenhouses']} | {r['wall_s']} | {r['seasons_per_s']:,.0f} | {r['first_call_s']} |" for r in rows]
+             "sub-steps as listed)", "",
+             "| greenhouses | RK4 sub-steps / h | wall s (best of repeats) | seasons/s | first call s (compile) |",
+             "|---|---|---|---|---|"]
+    lines += [f"| {r['greenhouses']} | {r['substeps']} | {r['wall_s']} | {r['seasons_per_s']:,.0f} | "
+              f"{r['first_call_s']} |" for r in rows]
     if peer:
         lines += ["", f"SciPy float64 reference (solve_ivp {peer['method']} per sub-step, this machine's CPU): "
                   f"{peer['seasons_per_s']:.5f} seasons/s ({peer['wall_s']} s for {peer['hours_timed']} h)."]

@@ -110,11 +110,16 @@ def main() -> None:
         "plain": fns(AutoResetFoldIn(TimeLimit(CartPolePlain())), params),
         "no-reset (bound)": fns(NoReset(TimeLimit(CartPole())), params),
     }
+    only = os.environ.get("VARIANTS")  # e.g. "gymnax,ours,mixed-reset": a subset, for a short session
+    if only:
+        variants = {k: v for k, v in variants.items() if k in only.split(",")}
+    rounds = int(os.environ.get("ROUNDS", "2"))
     batches = [int(x) for x in (sys.argv[1] if len(sys.argv) > 1 else "65536,262144").split(",")]
-    print(f"# {jax.devices()[0].device_kind}, jax {jax.__version__}; best of 2 rounds x 3 timed runs", flush=True)
+    print(f"# {jax.devices()[0].device_kind}, jax {jax.__version__}; best of {rounds} rounds x 3 timed runs",
+          flush=True)
     for b in batches:
         best = {}
-        for _ in range(2):  # interleaved rounds, so drift in clocks hits every variant alike
+        for _ in range(rounds):  # interleaved rounds, so drift in clocks hits every variant alike
             for name, f in variants.items():
                 r = T.scan_throughput(f.reset, f.step, f.sample, b, T.scan_length_for(b), min_run_s=0.3, repeats=3,
                                       env="cartpole", impl=name)
