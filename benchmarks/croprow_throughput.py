@@ -12,8 +12,9 @@ Measures, in one process on one device:
 3. the same env with the LiDAR done by `mjx.ray` against the 4 x `window` nearest stalks as capsules
    (plus the ground plane) at smaller batches, to show what the fast path buys;
 4. compile time of reset + step (first call of the jitted reset and of the jitted step, wheeled);
-5. GT-PID (`croprow-gt`) and LiDAR-PID (`croprow`) completion and mean distance over 100 held-out fields
-   (keys 10_000..10_099) of 120 m, wheeled and planar.
+5. with `--pid`, GT-PID (`croprow-gt`) and LiDAR-PID (`croprow`) completion and mean distance over 100
+   held-out fields (keys 10_000..10_099) of 120 m, wheeled and planar.
+Jobs run most wanted first and the JSON is rewritten after each, so a run cut short keeps what it measured.
 Writes `croprow_<tag>.json` and `croprow_<tag>.md` to `--out` (tag = device kind, or `--tag`).
 """
 
@@ -170,6 +171,7 @@ def main(argv=None) -> int:
     ap.add_argument("--smoke", action="store_true", help="tiny sizes (CPU check of the script)")
     ap.add_argument("--out", type=Path, default=Path(__file__).resolve().parent / "results")
     ap.add_argument("--tag", default=None)
+    ap.add_argument("--pid", action="store_true", help="also the PID references' completion over 100 fields")
     args = ap.parse_args(argv)
     dev = jax.devices()[0]
     tag = args.tag or re.sub(r"[^A-Za-z0-9]+", "_", getattr(dev, "device_kind", dev.platform)).strip("_")
@@ -181,13 +183,15 @@ def main(argv=None) -> int:
     else:
         # Most wanted first (the issue's goals), so that a session cut short still has them.
         steps = 20
-        jobs = [("env", False, "sparse", 8192), ("pid", True, False, 100, 3000), ("lidar", "sparse", 32768),
-                ("lidar", "dense", 32768), ("env", False, "dense", 8192), ("env", False, "sparse", 32768),
-                ("mjx_ray", False, 1024), ("mjx_ray", True, 1024), ("pid", False, False, 100, 3000),
-                ("env", False, "sparse", 1024), ("env", True, "sparse", 8192), ("env", True, "dense", 8192),
-                ("env", True, "sparse", 32768), ("pid", True, True, 100, 3000), ("pid", False, True, 100, 3000),
-                ("lidar", "sparse", 8192), ("lidar", "dense", 8192), ("mjx_ray", True, 256),
-                ("mjx_ray", True, 4096), ("env", False, "dense", 32768), ("env", False, "dense", 1024)]
+        jobs = [("env", False, "sparse", 8192), ("lidar", "sparse", 32768), ("lidar", "dense", 32768),
+                ("env", False, "dense", 8192), ("env", True, "sparse", 8192), ("mjx_ray", False, 1024),
+                ("env", False, "sparse", 32768), ("env", False, "sparse", 1024), ("mjx_ray", True, 1024),
+                ("env", True, "dense", 8192), ("env", True, "sparse", 32768), ("lidar", "sparse", 8192),
+                ("lidar", "dense", 8192), ("mjx_ray", True, 256), ("mjx_ray", True, 4096),
+                ("env", False, "dense", 32768), ("env", False, "dense", 1024)]
+        if args.pid:  # the PID references (no LiDAR in croprow-gt: these run as well on a CPU)
+            jobs[1:1] = [("pid", True, False, 100, 3000), ("pid", False, False, 100, 3000),
+                         ("pid", True, True, 100, 3000), ("pid", False, True, 100, 3000)]
     args.out.mkdir(parents=True, exist_ok=True)
     res = {"device": str(dev.device_kind if hasattr(dev, "device_kind") else dev), "jax": jax.__version__,
            "env": [], "lidar": [], "mjx_ray_env": [], "pid": []}

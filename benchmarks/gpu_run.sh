@@ -50,7 +50,7 @@ croprow-profile() {  # the env step split into physics, LiDAR, reset, contact
   step 80 python3 benchmarks/croprow_profile.py --n-envs 8192 --json "$RES/croprow_profile_8192.json"
 }
 croprow-lidar-test() {  # the LiDAR against MuJoCo's mj_ray on the GPU (TF32 would break it)
-  step 90 python3 -m pytest -q -p no:cacheprovider tests/test_croprow.py -k "mj_ray or noise"
+  step ${LIDAR_TEST_LIMIT:-90} python3 -m pytest -q -p no:cacheprovider tests/test_croprow.py -k "mj_ray or noise"
 }
 tests() { step 150 python3 -m pytest -q -p no:cacheprovider tests/test_env_contract.py tests/test_rng.py; }
 {
