@@ -267,9 +267,11 @@ def test_reward_is_minus_the_cost_terms_and_info():
     a = jax.random.uniform(jax.random.key(1), (n, 4), minval=-1.0, maxval=1.0)
     e = s.env_state.aircraft
     dive = jnp.arange(n) % 8 == 0
-    # (Fuel stays at reset's 0: the env's fuel_step is a float32 difference of the accumulated fuel, which
-    # after 500 kg burned carries ~3e-5 kg of rounding, 1e-4 of a tick's burn.)
-    e = e.replace(z=jnp.where(dive, 150.0, e.z), pitch=jnp.where(dive, -60.0, e.pitch))
+    # Half of them late in a flight (500 kg burned): the tick's burn must not come from the float32 difference
+    # of two running totals, which would carry ~3e-5 kg of rounding there, 1e-4 of a tick's burn.
+    late = jnp.arange(n) % 2 == 1
+    e = e.replace(z=jnp.where(dive, 150.0, e.z), pitch=jnp.where(dive, -60.0, e.pitch),
+                  fuel=jnp.where(late, 500.0, e.fuel))
     s = s.replace(env_state=s.env_state.replace(aircraft=e))
     ts = jax.vmap(env.step, in_axes=(None, 0, 0, None))(jax.random.key(3), s, a, p)
     # An independent float64 computation of the cost from the states before the step and the params' weights.
@@ -288,12 +290,13 @@ def test_reward_is_minus_the_cost_terms_and_info():
         np.testing.assert_allclose(np.asarray(ts.info[k], np.float64), ref[k], rtol=1e-5, atol=1e-6, err_msg=k)
     for k in ("distance", "fuel_burned", "captured", *terms):
         assert k in ts.info
-    # One aircraft at full afterburner for a tick burns sfc_full * T_full(z) / 3600 kg.
+    # One aircraft (500 kg burned before) at full afterburner for a tick burns sfc_full * T_full(z) / 3600 kg.
     ts1 = env.step(jax.random.key(1), jax.tree.map(lambda x: x[1], s), jnp.array([0.3, 1.0, 0.5, -0.2]), p)
     z = float(e.z[1])
     expect = P.sfc_full * float(dyn.thrust(jnp.float32(2), jnp.float32(z), P)) / 1000 / 3600
     # (rtol: the 5.6-g pull climbs during the tick, and the flow falls with the density.)
-    np.testing.assert_allclose(float(ts1.info["fuel_burned"]), expect, rtol=2e-3)
+    np.testing.assert_allclose(float(ts1.info["fuel_step"]), expect, rtol=2e-3)
+    np.testing.assert_allclose(float(ts1.info["fuel_burned"]), 500.0 + float(ts1.info["fuel_step"]), rtol=1e-7)
     np.testing.assert_allclose(float(ts1.info["cost_fuel"]), P.w_fuel * float(ts1.info["fuel_step"]), rtol=1e-6)
 
 

@@ -269,6 +269,14 @@ def clip_controls(c: Controls, p: AircraftParams) -> Controls:
 
 def step(s: AircraftState, c: Controls, p: AircraftParams, substeps: int = 4) -> AircraftState:
     """Advance one tick p.dt (s) under controls `c` held constant; `substeps` is static (Python int).
+    See `step_with_burn`."""
+    return step_with_burn(s, c, p, substeps)[0]
+
+
+def step_with_burn(s: AircraftState, c: Controls, p: AircraftParams, substeps: int = 4
+                   ) -> tuple[AircraftState, jax.Array]:
+    """`step`, and the fuel burned in this tick (kg), summed on its own: the difference of two float32 running
+    totals would lose it to rounding late in a long flight (after 500 kg burned, 1e-4 relative).
 
     1 s is fine for v, heading and pitch at moderate load, but a 7.5 g pull at low speed turns the flight
     path by ~70 deg/s, so the tick is cut into `substeps` Euler steps (default 4: 0.25 s). The same equations
@@ -288,7 +296,7 @@ def step(s: AircraftState, c: Controls, p: AircraftParams, substeps: int = 4) ->
     cd0 = p.cd0 * (1.0 + p.equipment_drag_pct / 100.0)
 
     def substep(_, carry):
-        x, y, z, v, heading, pitch, fuel, rho = carry
+        x, y, z, v, heading, pitch, burn, rho = carry
         g, hd = pitch * DEG, heading * DEG
         cos_g, sin_g = jnp.cos(g), jnp.sin(g)
         lapse = (rho / DENSITY_KG_M3[0]) ** p.thrust_lapse
@@ -300,17 +308,17 @@ def step(s: AircraftState, c: Controls, p: AircraftParams, substeps: int = 4) ->
         x = x + h * vc * jnp.sin(hd)
         y = y + h * vc * jnp.cos(hd)
         z = jnp.clip(z + h * v * sin_g, 0.0, p.z_max)
-        fuel = fuel + h * flow * lapse
+        burn = burn + h * flow * lapse
         heading = jnp.mod(heading + h * dheading, 360.0)
         heading = jnp.where(heading >= 360.0, 0.0, heading)
         pitch = jnp.clip(pitch + h * dpitch, -90.0, 90.0)
         rho = air_density(z, p)
         vmin, vmax = _speed_limits_rho(z, rho, p)
         v = jnp.clip(v + h * dv, vmin, vmax)
-        return x, y, z, v, heading, pitch, fuel, rho
+        return x, y, z, v, heading, pitch, burn, rho
 
     # A loop, not a Python unroll: XLA's CPU fusion of the unrolled sub-steps recomputed shared terms
     # (measured 7x slower for 4 sub-steps than for 1).
-    init = (s.x, s.y, s.z, s.v, s.heading, s.pitch, s.fuel, air_density(s.z, p))
-    x, y, z, v, heading, pitch, fuel, _ = jax.lax.fori_loop(0, substeps, substep, init)
-    return s.replace(x=x, y=y, z=z, v=v, heading=heading, pitch=pitch, fuel=fuel)
+    init = (s.x, s.y, s.z, s.v, s.heading, s.pitch, jnp.zeros_like(s.fuel), air_density(s.z, p))
+    x, y, z, v, heading, pitch, burn, _ = jax.lax.fori_loop(0, substeps, substep, init)
+    return s.replace(x=x, y=y, z=z, v=v, heading=heading, pitch=pitch, fuel=s.fuel + burn), burn

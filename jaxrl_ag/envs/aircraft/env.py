@@ -226,7 +226,7 @@ class AircraftEnv(Env[AircraftEnvState, AircraftEnvParams]):
                  params: AircraftEnvParams) -> Timestep:
         p = _no_fold(params)
         a0, t0 = state.aircraft, state.target
-        a1 = dyn.step(a0, dyn.controls_from_action(action, p), p, self.substeps)
+        a1, fuel_step = dyn.step_with_burn(a0, dyn.controls_from_action(action, p), p, self.substeps)
         t1 = target_step(t0, p.dt, p.target_z[0], p.target_z[1])
         rel1 = t1.position - a1.position
         dist = jnp.sqrt(jnp.sum(rel1 * rel1))
@@ -234,7 +234,6 @@ class AircraftEnv(Env[AircraftEnvState, AircraftEnvParams]):
         crashed = a1.z < p.z_floor
         lost = dist > p.max_distance
         out = (crashed | lost) & ~captured
-        fuel_step = a1.fuel - a0.fuel
         du = action - state.prev_action
         costs = {
             "cost_distance": p.w_distance * dist / p.distance_scale,
