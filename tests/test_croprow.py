@@ -8,6 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from jaxrl_ag.core import AutoReset, EpisodeStats
 from jaxrl_ag.envs.croprow import field as F
 from jaxrl_ag.envs.croprow import lidar as L
 from jaxrl_ag.envs.croprow import mjcf as M
@@ -350,6 +351,10 @@ def test_start_beyond_row_end_rejected():
         short.reset(jax.random.key(0))
     with pytest.raises(ValueError, match="x0_max .* row_length"):  # given params
         env.unwrapped.reset(jax.random.key(0), p.replace(x0_max=12.0))
+    with pytest.raises(ValueError, match="x0_max .* row_length"):  # through wrappers: they delegate the check
+        EpisodeStats(AutoReset(env)).check_params(p.replace(x0_max=12.0))
+    with pytest.raises(ValueError, match="must be"):  # and the base check still runs params.validate()
+        env.check_params(p.replace(x0_max=-1.0))
 
 
 # --- references ---------------------------------------------------------------------------------------------

@@ -102,6 +102,13 @@ class Env(Generic[TState, TParams]):
     def unwrapped(self) -> Env:
         return self
 
+    def check_params(self, params: TParams) -> None:
+        """Raise `ValueError` unless `params` suit this env (Python side, concrete params; `make` calls it).
+        The default runs `params.validate()`; envs with static settings that params must agree with (a row
+        length, a grid) extend it."""
+        if hasattr(params, "validate"):
+            params.validate()
+
     @_jit_method
     def reset(self, key: jax.Array, params: TParams | None = None) -> tuple[jax.Array, TState]:
         """Start an episode. Returns `(obs, state)`."""

@@ -107,8 +107,5 @@ def make(name: str, **overrides: Any) -> tuple[Env, Any]:
             raise ValueError(f"{name!r} has no parameter {key!r}{hint}; valid: {', '.join(valid)}")
     env = cls(**ctor_kwargs) if ctor_kwargs != entry.kwargs else probe
     params = env.default_params.replace(**param_overrides) if param_overrides else env.default_params
-    if hasattr(env, "check_params"):  # an env that checks params against its static settings too
-        env.check_params(params)
-    elif hasattr(params, "validate"):
-        params.validate()
+    env.check_params(params)
     return TimeLimit(env), params

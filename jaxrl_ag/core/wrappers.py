@@ -41,6 +41,9 @@ class Wrapper(Env):
     def deterministic_step(self) -> bool:
         return self.env.deterministic_step
 
+    def check_params(self, params: Any) -> None:
+        self.env.check_params(params)
+
     def reset(self, key: jax.Array, params: Any = None) -> tuple[Any, Any]:
         return self.env.reset(key, params)
 
