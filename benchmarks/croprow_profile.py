@@ -1,7 +1,8 @@
 """Where the crop-row env step's time goes: the AutoReset step split into its parts, each timed alone on a
 batch (vmap) of envs, jitted, best of a few runs. Parts: the whole AutoReset step; the env step without
 AutoReset; reset (field draw + first scan); field draw alone; the physics (`robot.step`) alone; the LiDAR
-scan alone; the chassis-stalk contact test alone.
+scan alone; the chassis-stalk contact test alone; and the whole step with `core.batch.BatchAutoReset`
+(at most `--max-resets` resets a step, default n_envs / 64), whose result equals the AutoReset step's.
 
     python benchmarks/croprow_profile.py --n-envs 8192 --lidar sparse          # GPU
     python benchmarks/croprow_profile.py --n-envs 128 --lidar sparse           # CPU (ratios only)
@@ -16,6 +17,7 @@ import time
 import jax
 
 from jaxrl_ag.core import AutoReset
+from jaxrl_ag.core.batch import BatchAutoReset
 from jaxrl_ag.envs.croprow import field as F
 from jaxrl_ag.envs.croprow import robot as R
 from jaxrl_ag.envs.croprow.env import CropRow
@@ -38,6 +40,7 @@ def main(argv=None) -> int:
     ap.add_argument("--n-envs", type=int, default=8192)
     ap.add_argument("--lidar", default="sparse")
     ap.add_argument("--planar", action="store_true")
+    ap.add_argument("--max-resets", type=int, default=None)
     ap.add_argument("--json", default=None)
     args = ap.parse_args(argv)
     n = args.n_envs
@@ -57,8 +60,15 @@ def main(argv=None) -> int:
         "contact": lambda k, s, a: env._contact(s),
     }
     res = {"device": jax.devices()[0].device_kind, "n_envs": n, "lidar": args.lidar, "planar": args.planar}
+    k = args.max_resets or max(1, n // 64)
+    batched = BatchAutoReset(env, n, k)
+    # All but the last step's envs run on; a realistic handful (n / 512) are done this step.
+    s_done = s.replace(robot=s.robot.replace(y=s.robot.y.at[: max(1, n // 512)].set(1.0)))  # past d_max
+    parts[f"batch_autoreset_step_k{k}"] = lambda k_, s_, a_: batched.step(k_, s_, a_, p).obs.sum()
     for name, f in parts.items():
-        best, first = _time(jax.jit(jax.vmap(f)), keys, s, a)
+        batch_level = name.startswith("batch_")
+        fn = jax.jit(f) if batch_level else jax.jit(jax.vmap(f))
+        best, first = _time(fn, keys, s_done if batch_level or name == "autoreset_step" else s, a)
         res[name + "_ms"] = 1e3 * best
         res[name + "_first_s"] = first
         print(f"{name:<16} {1e3 * best:9.3f} ms per batch of {n}  (first call {first:.1f} s)", flush=True)

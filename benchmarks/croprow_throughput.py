@@ -31,7 +31,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxrl_ag.core import AutoReset
+from jaxrl_ag.core import AutoReset, BatchAutoReset
 from jaxrl_ag.envs.croprow import lidar as L
 from jaxrl_ag.envs.croprow import mjcf as M
 from jaxrl_ag.envs.croprow.env import CropRow
@@ -41,9 +41,11 @@ def _block(x):
     return jax.block_until_ready(x)
 
 
-def env_throughput(env, n_envs: int, steps: int, repeats: int = 3) -> dict:
-    """Env steps/s of AutoReset(env) with random actions; compile timed apart."""
+def env_throughput(env, n_envs: int, steps: int, repeats: int = 3, max_resets: int | None = None) -> dict:
+    """Env steps/s of AutoReset(env) with random actions (or, with `max_resets`, of
+    `BatchAutoReset(env, n_envs, max_resets)`, which gives the same results); compile timed apart."""
     wrapped = AutoReset(env)
+    batched = BatchAutoReset(env, n_envs, max_resets) if max_resets else None
     p = env.default_params
 
     @jax.jit
@@ -55,7 +57,10 @@ def env_throughput(env, n_envs: int, steps: int, repeats: int = 3) -> dict:
         def body(s, k):
             ka, ks = jax.random.split(k)
             a = jax.random.uniform(ka, (n_envs, 2), minval=-1.0, maxval=1.0)
-            ts = jax.vmap(wrapped.step, in_axes=(0, 0, 0, None))(jax.random.split(ks, n_envs), s, a, p)
+            if batched is not None:
+                ts = batched.step(jax.random.split(ks, n_envs), s, a, p)
+            else:
+                ts = jax.vmap(wrapped.step, in_axes=(0, 0, 0, None))(jax.random.split(ks, n_envs), s, a, p)
             return ts.state, ts.reward.sum() + ts.obs.sum()  # consume obs: else XLA drops the LiDAR
         s, r = jax.lax.scan(body, state, jax.random.split(key, steps))
         return s, r.sum()
@@ -178,12 +183,14 @@ def main(argv=None) -> int:
     if args.smoke:
         tag += "_smoke"
         steps = 3
-        jobs = [("env", False, "sparse", 8), ("pid", True, True, 4, 60), ("lidar", "sparse", 8),
+        jobs = [("env", False, "sparse", 8), ("env_batch", False, "sparse", 8), ("pid", True, True, 4, 60),
+                ("lidar", "sparse", 8),
                 ("mjx_ray", True, 4)]
     else:
         # Most wanted first (the issue's goals), so that a session cut short still has them.
         steps = 20
-        jobs = [("env", False, "sparse", 8192), ("lidar", "sparse", 32768), ("lidar", "dense", 32768),
+        jobs = [("env", False, "sparse", 8192), ("env_batch", False, "sparse", 8192), ("lidar", "sparse", 32768),
+                ("lidar", "dense", 32768),
                 ("env", False, "dense", 8192), ("env", True, "sparse", 8192), ("mjx_ray", False, 1024),
                 ("env", False, "sparse", 32768), ("env", False, "sparse", 1024), ("mjx_ray", True, 1024),
                 ("env", True, "dense", 8192), ("env", True, "sparse", 32768), ("lidar", "sparse", 8192),
@@ -208,6 +215,10 @@ def main(argv=None) -> int:
             planar, mode, n = a
             r = _safe(env_throughput, CropRow(planar=planar, lidar_mode=mode), n, steps)
             res["env"].append({"planar": planar, "lidar_mode": mode, "n_envs": n, **r})
+        elif kind == "env_batch":  # BatchAutoReset, at most n / 64 resets a step (same results)
+            planar, mode, n = a
+            r = _safe(env_throughput, CropRow(planar=planar, lidar_mode=mode), n, steps, max_resets=max(1, n // 64))
+            res["env"].append({"planar": planar, "lidar_mode": mode, "n_envs": n, "batch_autoreset": n // 64, **r})
         elif kind == "lidar":
             mode, n = a
             r = _safe(lidar_throughput, CropRow(planar=True, lidar_mode=mode), n)
@@ -224,14 +235,15 @@ def main(argv=None) -> int:
     res["total_s"] = time.perf_counter() - t_all
     save()
     lines = [f"# croprow benchmark on {res['device']} (jax {res['jax']})", "",
-             "| robot | lidar | envs | env steps/s | ms/step | first call (compile+run) s |",
-             "|---|---|---|---|---|---|"]
+             "| robot | lidar | autoreset | envs | env steps/s | ms/step | first call (compile+run) s |",
+             "|---|---|---|---|---|---|---|"]
     for e in res["env"]:
+        ar = f"batch ({e['batch_autoreset']})" if "batch_autoreset" in e else "per env"
         if "error" in e:
-            lines.append(f"| {'planar' if e['planar'] else 'wheeled'} | {e['lidar_mode']} | {e['n_envs']} | "
+            lines.append(f"| {'planar' if e['planar'] else 'wheeled'} | {e['lidar_mode']} | {ar} | {e['n_envs']} | "
                          f"{e['error'][:60]} | | |")
         else:
-            lines.append(f"| {'planar' if e['planar'] else 'wheeled'} | {e['lidar_mode']} | {e['n_envs']} | "
+            lines.append(f"| {'planar' if e['planar'] else 'wheeled'} | {e['lidar_mode']} | {ar} | {e['n_envs']} | "
                          f"{e['steps_per_s']:.3g} | {e['ms_per_step']:.3g} | {e['first_call_s']:.1f} |")
     lines += ["", "| LiDAR alone | envs | ms per batch of scans | rays/s |", "|---|---|---|---|"]
     for e in res["lidar"]:
