@@ -218,7 +218,8 @@ def main(argv=None) -> int:
         elif kind == "env_batch":  # BatchAutoReset, at most n / 64 resets a step (same results)
             planar, mode, n = a
             r = _safe(env_throughput, CropRow(planar=planar, lidar_mode=mode), n, steps, max_resets=max(1, n // 64))
-            res["env"].append({"planar": planar, "lidar_mode": mode, "n_envs": n, "batch_autoreset": n // 64, **r})
+            res["env"].append({"planar": planar, "lidar_mode": mode, "n_envs": n, "batch_autoreset": max(1, n // 64),
+                               **r})
         elif kind == "lidar":
             mode, n = a
             r = _safe(lidar_throughput, CropRow(planar=True, lidar_mode=mode), n)
