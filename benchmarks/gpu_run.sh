@@ -43,7 +43,7 @@ cartpole-table() { step 150 python3 benchmarks/cartpole_table.py --out "$RES" --
 aircraft() { step 90 python3 benchmarks/aircraft_capacity.py --out "$RES"; }
 greenhouse() {
   step ${GH_LIMIT:-200} python3 benchmarks/greenhouse_throughput.py --sizes ${GH_SIZES:-1024 16384 100000 131072} \
-    --substeps ${GH_SUBSTEPS:-12} --repeats ${GH_REPEATS:-2} --out "$RES"
+    --substeps ${GH_SUBSTEPS:-12} --repeats ${GH_REPEATS:-2} --hlo-stats --out "$RES"
 }
 croprow() { step ${CROPROW_LIMIT:-200} python3 benchmarks/croprow_throughput.py --out "$RES"; }
 croprow-profile() {  # the env step split into physics, LiDAR, reset, contact

@@ -88,6 +88,33 @@ def accuracy(env, params, steps):
     return out
 
 
+def hlo_stats(env, params, n: int = 1024) -> dict:
+    """Kernel-level ops in the optimised HLO of one jitted hour step of `n` greenhouses: the instructions of
+    the entry and of every loop body (a fusion is about one kernel launch on a GPU, run once per loop trip),
+    and the root op of each fusion."""
+    import collections
+    import re
+
+    from jaxrl_ag.algos.baselines import greenhouse_recipe
+
+    keys = jax.random.split(jax.random.key(0), n)
+    obs, s = jax.vmap(env.reset, in_axes=(0, None))(keys, params)
+    step = jax.jit(jax.vmap(lambda k, s, o: env.step(k, s, greenhouse_recipe(None, o, k), params).state))
+    hlo = step.lower(keys, s, obs).compile().as_text()
+    ops, roots = collections.Counter(), collections.Counter()
+    for body in re.split(r"\n(?=\S)", hlo):  # one computation per chunk
+        name = body.split(" ", 2)[1 if body.startswith("ENTRY") else 0].lstrip("%")
+        if name.startswith("fused") or "fusion" in name.split(".")[0]:
+            m = re.search(r"ROOT \S+ = \S+ ([a-z][\w-]*)\(", body)
+            roots[m.group(1) if m else "?"] += 1
+        else:  # the entry, loop bodies and conditions: their instructions are what runs (fusion ~ a kernel)
+            ops.update(re.findall(r"= \S+ ([a-z][\w-]*)\(", body))
+    for trivial in ("parameter", "constant", "get-tuple-element", "tuple", "bitcast"):
+        ops.pop(trivial, None)
+    return {"device": jax.devices()[0].device_kind, "n": n, "substeps": env.substeps, "unroll": env.unroll,
+            "ops": dict(ops.most_common()), "fusion_roots": dict(roots.most_common(20))}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--sizes", type=int, nargs="+", default=[1024, 4096, 16384, 65536, 100_000, 131072])
@@ -97,6 +124,8 @@ def main() -> None:
     ap.add_argument("--no-scipy", action="store_true")
     ap.add_argument("--accuracy", action="store_true", help="full-season float64 accuracy check (CPU, minutes)")
     ap.add_argument("--smoke", action="store_true")
+    ap.add_argument("--hlo-stats", action="store_true",
+                    help="also count the kernels XLA emits for one hour step of 1024 greenhouses (what to profile)")
     ap.add_argument("--out", default=os.path.join(HERE, "results"))
     ap.add_argument("--tag", default=None)
     ap.add_argument("--substeps", type=int, nargs="+", default=[12],
@@ -140,6 +169,11 @@ def main() -> None:
             print(json.dumps(row), flush=True)
             with open(stem + ".json", "w") as f:  # after every row: a run cut short keeps what it measured
                 json.dump({"device": device, "jax": jax.__version__, "rows": rows}, f, indent=1)
+    if args.hlo_stats:
+        stats = hlo_stats(base, params)
+        print(json.dumps({"hlo_stats": stats}), flush=True)
+        with open(stem + "_hlo.json", "w") as f:
+            json.dump(stats, f, indent=1)
     peer = None
     if not args.no_scipy:
         try:
