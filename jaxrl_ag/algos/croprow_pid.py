@@ -21,7 +21,10 @@ from dataclasses import dataclass
 
 import jax
 import jax.numpy as jnp
-import numpy as np
+
+from jaxrl_ag.envs.croprow import lidar as L
+from jaxrl_ag.envs.croprow import mjcf as M
+from jaxrl_ag.envs.croprow.env import CropRowParams
 
 
 @dataclass(frozen=True)
@@ -29,15 +32,15 @@ class PIDGains:
     k_d: float = 2.5  # rad/s per m
     k_theta: float = 2.0  # rad/s per rad
     v_ref: float = 1.0  # m/s
-    v_min: float = 0.1  # env's action map (CropRowParams.v_min, v_max, w_max)
-    v_max: float = 1.0
-    w_max: float = 0.9
+    v_min: float = CropRowParams.v_min  # m/s, rad/s: the env's action map (its defaults)
+    v_max: float = CropRowParams.v_max
+    w_max: float = CropRowParams.w_max
     lane_min: float = 0.12  # m, |y| below this is soil, not a row (the chassis would touch a stalk)
     lane_half_max: float = 0.75  # m, |y| beyond this is a neighbouring row
     x_lo: float = -1.0  # m, fit window along the row, sensor frame
     x_hi: float = 2.0
     spacing_guess: float = 0.85  # m
-    x_mount: float = 0.22  # m, sensor ahead of the body origin (mjcf.LIDAR_MOUNT)
+    x_mount: float = M.LIDAR_MOUNT[0]  # m, sensor ahead of the body origin
 
 
 def _action(g: PIDGains, d: jax.Array, theta: jax.Array) -> jax.Array:
@@ -63,10 +66,9 @@ def _line_fit(x, y, m):
     return my - b * mx, b, n
 
 
-def row_lines(g: PIDGains, obs: jax.Array, rmax: float = 6.0) -> tuple[jax.Array, jax.Array]:
+def row_lines(g: PIDGains, obs: jax.Array, rmax: float = L.RANGE_MAX) -> tuple[jax.Array, jax.Array]:
     """(d, theta) of the robot relative to the lane centre estimated from normalised ranges `obs` (1081,)."""
-    n = obs.shape[-1]
-    ang = jnp.asarray(-3 * np.pi / 4 + np.pi / 720 * np.arange(n), jnp.float32)
+    ang = jnp.asarray(L.beam_angles(obs.shape[-1]))
     r = obs * rmax
     hit = r < rmax * 0.999
     x, y = r * jnp.cos(ang), r * jnp.sin(ang)
