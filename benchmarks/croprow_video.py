@@ -47,7 +47,8 @@ def main(argv=None) -> int:
     try:
         r = mujoco.Renderer(m, 240, 320)
     except Exception as e:  # no OpenGL context (headless without EGL/OSMesa)
-        print(f"MuJoCo renderer unavailable here ({type(e).__name__}: {e}); set MUJOCO_GL=egl on a GPU box")
+        print(f"MuJoCo renderer unavailable here ({type(e).__name__}: {e}); set MUJOCO_GL=egl on a GPU box, "
+              "or MUJOCO_GL=osmesa with libosmesa6 installed")
         return 1
     cam = mujoco.MjvCamera()
     cam.distance, cam.elevation, cam.azimuth = 2.5, -25.0, 180.0
