@@ -435,3 +435,39 @@ def test_lidar_pid_keeps_the_lane_for_30_s():
     assert np.all(ymax[pid] < 0.15), ymax[pid]  # it centres: |y| stays well inside the d_max = 0.5 m lane
     failed = done[:, 1:] | (dist[:, 1:] < need)
     assert failed.all(), (done, dist)
+
+
+def test_solver_caps_validated_and_threaded_to_mjx(monkeypatch):
+    """CropRow(solver_iterations, ls_iterations) reach MuJoCo's compiled options through robot.step; bad
+    values (not ints >= 1) raise ValueError at the constructor, at robot.step and at robot_mjcf."""
+    for bad in (0, -1, 2.5, True, "4", None):
+        with pytest.raises(ValueError, match="solver_iterations|iterations"):
+            CropRow(gt=True, solver_iterations=bad)
+        with pytest.raises(ValueError, match="ls_iterations"):
+            CropRow(gt=True, ls_iterations=bad)
+        with pytest.raises(ValueError, match="iterations"):
+            M.robot_mjcf(0.01, bad, 4)
+    s0 = R.init_state(jnp.float32(0.0), jnp.float32(0.0), jnp.float32(0.0), True)
+    with pytest.raises(ValueError, match="ls_iterations"):
+        R.step(s0, jnp.float32(0.5), jnp.float32(0.0), jnp.float32(0.05), True, ls_iterations=0)
+    with pytest.raises(ValueError, match="integrator"):
+        R.step(s0, jnp.float32(0.5), jnp.float32(0.0), jnp.float32(0.05), True, integrator="RK5")
+    m, mx = R.mj_models(0.02, 2, 3)  # MuJoCo's own parser reads the caps back
+    assert (m.opt.iterations, m.opt.ls_iterations, mx.opt.iterations, mx.opt.ls_iterations) == (2, 3, 2, 3)
+    assert abs(m.opt.timestep - 0.02) < 1e-12
+    m4, _ = R.mj_models()
+    assert (m4.opt.iterations, m4.opt.ls_iterations) == (M.SOLVER_ITERATIONS, M.LS_ITERATIONS)
+    # the env's step passes its static settings on to robot.step (spy; traced abstractly, nothing compiled)
+    seen = []
+    real = R.step
+
+    def spy(*a, **kw):
+        seen.append((a[5], kw.get("iterations"), kw.get("ls_iterations")))
+        return real(*a, **kw)
+
+    monkeypatch.setattr(R, "step", spy)
+    env = CropRow(gt=True, planar=True, n_sub=5, solver_iterations=2, ls_iterations=3)
+    p = env.default_params
+    _, s = env.reset(jax.random.key(0), p)
+    jax.eval_shape(lambda s: env.step(jax.random.key(1), s, jnp.zeros(2), p).obs, s)
+    assert seen == [(5, 2, 3)]

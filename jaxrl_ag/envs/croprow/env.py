@@ -131,11 +131,13 @@ class CropRow(Env[CropRowState, CropRowParams]):
 
     Static settings: `planar` (kinematic planar base instead of the MJX wheeled robot), `row_length` (m),
     `window` (stalks per row the LiDAR tests), `lidar_mode` ("dense" or "sparse", lidar.py), `n_sub`
-    (physics substeps per 0.1 s).
+    (physics substeps per 0.1 s), `solver_iterations` and `ls_iterations` (MJX's Newton-iteration and
+    line-search caps per substep, robot.py; the wheeled robot only; ints >= 1).
     """
 
     def __init__(self, gt: bool = False, planar: bool = False, row_length: float = 120.0, window: int = 128,
-                 lidar_mode: str = "dense", n_sub: int = 10):
+                 lidar_mode: str = "dense", n_sub: int = 10, solver_iterations: int = M.SOLVER_ITERATIONS,
+                 ls_iterations: int = M.LS_ITERATIONS):
         if lidar_mode not in ("dense", "sparse"):
             raise ValueError(f"lidar_mode must be 'dense' or 'sparse', got {lidar_mode!r}")
         # The LiDAR window must hold every stalk within its reach on either side at the densest field.
@@ -143,6 +145,8 @@ class CropRow(Env[CropRowState, CropRowParams]):
         if not row_length > 0 or int(window) < min_window or int(n_sub) < 1:
             raise ValueError(f"croprow needs row_length > 0, window >= {min_window} (stalks per row within the "
                              f"LiDAR's {L.RANGE_MAX} m reach at 9 plants/m), n_sub >= 1")
+        R.check_physics(int(n_sub), solver_iterations, ls_iterations)  # ValueError unless ints >= 1
+        self.solver_iterations, self.ls_iterations = int(solver_iterations), int(ls_iterations)
         self.gt, self.planar, self.row_length = bool(gt), bool(planar), float(row_length)
         self.window, self.lidar_mode, self.n_sub = int(window), lidar_mode, int(n_sub)
         self.n_max = F.max_per_row(self.row_length, 9.0)
@@ -247,7 +251,8 @@ class CropRow(Env[CropRowState, CropRowParams]):
 
     def step_env(self, key: jax.Array, state: CropRowState, action: jax.Array, params: CropRowParams) -> Timestep:
         v_t, w_t = self.command(action, params)
-        rb = R.step(state.robot, v_t, w_t, params.tau_cmd, self.planar, self.n_sub)
+        rb = R.step(state.robot, v_t, w_t, params.tau_cmd, self.planar, self.n_sub,
+                    iterations=self.solver_iterations, ls_iterations=self.ls_iterations)
         finite = jnp.all(jnp.isfinite(jnp.stack([rb.x, rb.y, rb.yaw, rb.v, rb.w, rb.pitch, rb.roll])))
         rb = jax.tree.map(lambda a, b: jnp.where(finite, a, b), rb, state.robot)  # never propagate NaN
         s = state.replace(robot=rb)

@@ -28,6 +28,11 @@ LIDAR_MOUNT = (0.22, 0.0, 0.25 - WHEEL_RADIUS)  # m, in the body frame (0.25 m a
 WHEEL_ARMATURE = 0.02  # kg m^2, motor+gearbox inertia at the wheel (ours; keeps the 0.01 s step stable)
 WHEEL_KV = 4.0  # N m s / rad, velocity-actuator gain (ours)
 WHEEL_TORQUE = 6.0  # N m, actuator force range (ours)
+SOLVER_ITERATIONS = 4  # Newton iterations per physics step (MuJoCo's default is 100; see robot_mjcf)
+LS_ITERATIONS = 4  # line-search steps per Newton iteration (MuJoCo's default is 50)
+INTEGRATOR = "implicitfast"  # MuJoCo integrator: actuator kv and joint damping implicit (MuJoCo docs, "Numerical
+# integration"); "Euler" treats only joint damping implicitly
+INTEGRATORS = ("implicitfast", "Euler")  # the two MJX steps at one force evaluation per step
 
 
 def robot_body(pos=(0.0, 0.0, WHEEL_RADIUS), quat=(1.0, 0.0, 0.0, 0.0), free: bool = True) -> str:
@@ -54,16 +59,25 @@ def robot_actuators() -> str:
         f'forcelimited="true"/>' for n in ("fl", "fr", "rl", "rr")) + "</actuator>"
 
 
-def robot_mjcf(timestep: float = 0.01) -> str:
-    """The wheeled robot alone on a flat plane (the physics model stepped by `mjx.step`).
+def robot_mjcf(timestep: float = 0.01, iterations: int = SOLVER_ITERATIONS, ls_iterations: int = LS_ITERATIONS,
+               integrator: str = INTEGRATOR) -> str:
+    """The wheeled robot alone on a flat plane (the physics model stepped by `mjx.step`), physics `timestep` (s).
 
-    Solver: 4 Newton iterations with 4 line-search steps instead of MuJoCo's 100/50. MJX runs the solver
+    Solver: `iterations` Newton iterations (at most; MJX stops early at the tolerance) with `ls_iterations`
+    line-search steps each, by default 4 and 4 instead of MuJoCo's 100/50. MJX runs the solver
     as a loop over the whole batch, so its iteration cap is the physics' cost on a GPU (MJX's docs advise
     cutting both for speed); with 4 wheel contacts the speed and yaw rate over 3 s under a constant command
     match the 100-iteration solve to 1e-3 relative (measured on this model). Wheels collide with the ground
-    only (contype 1, conaffinity 0: no wheel-wheel pairs to test)."""
-    return (f'<mujoco model="terrasentia"><option timestep="{timestep}" integrator="implicitfast" '
-            'iterations="4" ls_iterations="4"/>'
+    only (contype 1, conaffinity 0: no wheel-wheel pairs to test). With `iterations=1` MJX runs the single
+    Newton step without its `while_loop` (no per-iteration loop condition, which costs a device->host sync
+    on a GPU). Raises ValueError for iterations or ls_iterations not ints >= 1 or an unknown integrator."""
+    for name, val in (("iterations", iterations), ("ls_iterations", ls_iterations)):
+        if isinstance(val, bool) or not isinstance(val, int | np.integer) or val < 1:
+            raise ValueError(f"croprow physics: {name} must be an int >= 1, got {val!r}")
+    if integrator not in INTEGRATORS:
+        raise ValueError(f"croprow physics: integrator must be one of {INTEGRATORS}, got {integrator!r}")
+    return (f'<mujoco model="terrasentia"><option timestep="{timestep}" integrator="{integrator}" '
+            f'iterations="{int(iterations)}" ls_iterations="{int(ls_iterations)}"/>'
             '<asset><material name="m"/></asset><worldbody>'
             '<geom name="ground" type="plane" size="0 0 1" friction="1.0 0.02 0.001" group="2"/>'
             + robot_body() + "</worldbody>" + robot_actuators() + "</mujoco>")

@@ -10,8 +10,9 @@ velocity actuators then drive the wheels; slip, pitch, roll and stall come out o
 
 Wheeled: free-joint chassis + 4 sphere wheels on a plane (flat ground; the soil height field is not in the
 physics, see env.py: MJX's hfield collision with per-env fields would need a per-env Model), physics
-timestep 0.01 s x 10 substeps per 0.1 s control step. Planar: the lagged command is integrated as a
-unicycle (x, y, yaw) with the same substeps; no dynamics (fast).
+timestep 0.01 s x 10 substeps per 0.1 s control step, the Newton solver capped at 4 iterations x 4 line-search
+steps (static settings of `step`; benchmarks/croprow_physics_variants.py measures cheaper ones). Planar: the
+lagged command is integrated as a unicycle (x, y, yaw) with the same substeps; no dynamics (fast).
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ import functools
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 
 from jaxrl_ag.envs.croprow import mjcf as M
@@ -44,15 +46,26 @@ class RobotState:
     qvel: jax.Array
 
 
-@functools.lru_cache(maxsize=4)
-def mj_models(timestep: float = 0.01):
-    """(mujoco.MjModel, mjx.Model) of the wheeled robot on a plane (imports MuJoCo lazily)."""
+@functools.lru_cache(maxsize=32)
+def mj_models(timestep: float = 0.01, iterations: int = M.SOLVER_ITERATIONS, ls_iterations: int = M.LS_ITERATIONS,
+              integrator: str = M.INTEGRATOR):
+    """(mujoco.MjModel, mjx.Model) of the wheeled robot on a plane, physics `timestep` (s) and solver caps
+    (`M.robot_mjcf`; ValueError for bad ones). Imports MuJoCo lazily."""
     import mujoco
     from mujoco import mjx
 
-    m = mujoco.MjModel.from_xml_string(M.robot_mjcf(timestep))
+    m = mujoco.MjModel.from_xml_string(M.robot_mjcf(timestep, iterations, ls_iterations, integrator))
     with jax.ensure_compile_time_eval():  # concrete arrays even when first called under a trace
         return m, mjx.put_model(m)
+
+
+def check_physics(n_sub: int, iterations: int, ls_iterations: int, integrator: str = M.INTEGRATOR) -> None:
+    """ValueError unless `n_sub`, `iterations`, `ls_iterations` are ints >= 1 and `integrator` is in M.INTEGRATORS."""
+    for name, val in (("n_sub", n_sub), ("iterations", iterations), ("ls_iterations", ls_iterations)):
+        if isinstance(val, bool) or not isinstance(val, int | np.integer) or val < 1:
+            raise ValueError(f"croprow physics: {name} must be an int >= 1, got {val!r}")
+    if integrator not in M.INTEGRATORS:
+        raise ValueError(f"croprow physics: integrator must be one of {M.INTEGRATORS}, got {integrator!r}")
 
 
 def _quat_to_euler(q):
@@ -81,8 +94,14 @@ def init_state(x, y, yaw, planar: bool, timestep: float = 0.01) -> RobotState:
 
 
 def step(s: RobotState, v_target: jax.Array, w_target: jax.Array, tau: jax.Array, planar: bool,
-         n_sub: int = 10, dt_ctrl: float = 0.1, chi: jax.Array = CHI) -> RobotState:
-    """Advance one control period `dt_ctrl` (s) in `n_sub` substeps under the command (m/s, rad/s)."""
+         n_sub: int = 10, dt_ctrl: float = 0.1, chi: jax.Array = CHI, iterations: int = M.SOLVER_ITERATIONS,
+         ls_iterations: int = M.LS_ITERATIONS, integrator: str = M.INTEGRATOR) -> RobotState:
+    """Advance one control period `dt_ctrl` (s) in `n_sub` substeps under the command (m/s, rad/s).
+
+    Static: `planar`, `n_sub`, `dt_ctrl`, and for the wheeled robot MJX's solver caps `iterations` (Newton
+    iterations per substep) and `ls_iterations` (line-search steps per iteration) and the `integrator`
+    ("implicitfast" or "Euler"); ValueError for invalid ones (checked for the planar base too)."""
+    check_physics(n_sub, iterations, ls_iterations, integrator)
     dt = dt_ctrl / n_sub
     alpha = 1.0 - jnp.exp(-dt / tau)
     if planar:
@@ -103,7 +122,7 @@ def step(s: RobotState, v_target: jax.Array, w_target: jax.Array, tau: jax.Array
 
     from mujoco import mjx
 
-    _, mx = mj_models(round(dt, 6))
+    _, mx = mj_models(round(dt, 6), int(iterations), int(ls_iterations), integrator)
     d0 = mjx.make_data(mx).replace(qpos=s.qpos, qvel=s.qvel)
     half_b = 0.5 * chi * M.TRACK
 
