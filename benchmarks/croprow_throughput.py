@@ -21,6 +21,7 @@ Writes `croprow_<tag>.json` and `croprow_<tag>.md` to `--out` (tag = device kind
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import re
 import sys
@@ -80,10 +81,17 @@ def env_throughput(env, n_envs: int, steps: int, repeats: int = 3, max_resets: i
             "ms_per_step": 1e3 * best / steps, "first_call_s": t_first, "reset_first_call_s": t_reset}
 
 
-def lidar_throughput(env, n_envs: int, repeats: int = 5) -> dict:
+def lidar_throughput(env, n_envs: int, repeats: int = 5, int_keys: bool = True) -> dict:
+    """LiDAR scans alone (`env.scan` over a batch of reset states): ms per batch and rays/s. `int_keys=False`
+    times the float-keyed scatter-min instead (lidar.cast's knob; same ranges)."""
     p = env.default_params
     _, states = jax.jit(jax.vmap(env.reset, in_axes=(0, None)))(jax.random.split(jax.random.key(0), n_envs), p)
-    scan = jax.jit(jax.vmap(lambda s: env.scan(s, p)))
+    cast = L.cast
+    L.cast = functools.partial(cast, int_keys=int_keys)  # env.scan passes no int_keys: set it for this trace
+    try:
+        scan = jax.jit(jax.vmap(lambda s: env.scan(s, p))).lower(states).compile()
+    finally:
+        L.cast = cast
     _block(scan(states))
     best = float("inf")
     for _ in range(repeats):
@@ -184,14 +192,18 @@ def main(argv=None) -> int:
         tag += "_smoke"
         steps = 3
         jobs = [("env", False, "sparse", 8), ("env_batch", False, "sparse", 8), ("pid", True, True, 4, 60),
-                ("lidar", "sparse", 8),
-                ("mjx_ray", True, 4)]
+                ("lidar", "sparse", 8), ("lidar", "tiered", 8), ("lidar_float_keys", "tiered", 8),
+                ("env", True, "tiered", 8), ("mjx_ray", True, 4)]
     else:
         # Most wanted first (the issue's goals), so that a session cut short still has them.
         steps = 20
-        jobs = [("env", False, "sparse", 8192), ("env_batch", False, "sparse", 8192), ("lidar", "sparse", 32768),
+        jobs = [("lidar", "tiered", 8192), ("lidar", "sparse", 8192), ("lidar_float_keys", "sparse", 8192),
+                ("lidar", "tiered", 32768), ("lidar_float_keys", "tiered", 8192),
+                ("env", False, "tiered", 8192), ("env_batch", False, "tiered", 8192), ("env", True, "tiered", 8192),
+                ("env", False, "tiered", 32768), ("env", False, "tiered", 1024), ("mjx_ray", False, 1024),
+                ("env", False, "sparse", 8192), ("env_batch", False, "sparse", 8192), ("lidar", "sparse", 32768),
                 ("lidar", "dense", 32768),
-                ("env", False, "dense", 8192), ("env", True, "sparse", 8192), ("mjx_ray", False, 1024),
+                ("env", False, "dense", 8192), ("env", True, "sparse", 8192),
                 ("env", False, "sparse", 32768), ("env", False, "sparse", 1024), ("mjx_ray", True, 1024),
                 ("env", True, "dense", 8192), ("env", True, "sparse", 32768), ("lidar", "sparse", 8192),
                 ("lidar", "dense", 8192), ("mjx_ray", True, 256), ("mjx_ray", True, 4096),
@@ -220,10 +232,10 @@ def main(argv=None) -> int:
             r = _safe(env_throughput, CropRow(planar=planar, lidar_mode=mode), n, steps, max_resets=max(1, n // 64))
             res["env"].append({"planar": planar, "lidar_mode": mode, "n_envs": n, "batch_autoreset": max(1, n // 64),
                                **r})
-        elif kind == "lidar":
+        elif kind in ("lidar", "lidar_float_keys"):
             mode, n = a
-            r = _safe(lidar_throughput, CropRow(planar=True, lidar_mode=mode), n)
-            res["lidar"].append({"lidar_mode": mode, **r})
+            r = _safe(lidar_throughput, CropRow(planar=True, lidar_mode=mode), n, int_keys=kind == "lidar")
+            res["lidar"].append({"lidar_mode": mode, "scatter_keys": "int32" if kind == "lidar" else "float32", **r})
         elif kind == "mjx_ray":
             planar, n = a
             r = _safe(env_throughput, CropRowMJXRay(planar=planar), n, max(2, steps // 4), 2)
@@ -246,9 +258,10 @@ def main(argv=None) -> int:
         else:
             lines.append(f"| {'planar' if e['planar'] else 'wheeled'} | {e['lidar_mode']} | {ar} | {e['n_envs']} | "
                          f"{e['steps_per_s']:.3g} | {e['ms_per_step']:.3g} | {e['first_call_s']:.1f} |")
-    lines += ["", "| LiDAR alone | envs | ms per batch of scans | rays/s |", "|---|---|---|---|"]
+    lines += ["", "| LiDAR alone | scatter keys | envs | ms per batch of scans | rays/s |", "|---|---|---|---|---|"]
     for e in res["lidar"]:
-        lines.append(f"| {e['lidar_mode']} | {e['n_envs']} | {e.get('scan_ms', float('nan')):.3g} | "
+        lines.append(f"| {e['lidar_mode']} | {e.get('scatter_keys', '')} | {e.get('n_envs', '')} | "
+                     f"{e.get('scan_ms', float('nan')):.3g} | "
                      f"{e.get('rays_per_s', float('nan')):.3g} |")
     lines += ["", "| env with mjx.ray LiDAR (capsules) | envs | env steps/s | ms/step |", "|---|---|---|---|"]
     for e in res["mjx_ray_env"]:

@@ -12,7 +12,7 @@ set -u
 export PYTHONUNBUFFERED=1
 OUT=${OUT:-benchmarks/results/gpu}
 RES=${RES:-/tmp/gpu_results}
-SECTIONS=${SECTIONS:-croprow-profile croprow greenhouse cartpole-throughput cartpole-training aircraft croprow-lidar-test cartpole-training-xla cartpole-variants cartpole-profile cartpole-table tests}
+SECTIONS=${SECTIONS:-croprow-profile croprow croprow-physics greenhouse cartpole-throughput cartpole-training aircraft croprow-lidar-test cartpole-training-xla cartpole-variants cartpole-profile cartpole-table tests}
 mkdir -p "$OUT" "$RES"
 for dir in .whl .whl_mjx; do
   if ls $dir/*.whl >/dev/null 2>&1; then
@@ -39,6 +39,12 @@ cartpole-training-xla() {  # the library's compile options against XLA's default
   step 60 python3 benchmarks/training.py --algos ppo --peers none --xla none --isolate --out "$RES" \
     --tag "$TAG-xla-defaults" --overwrite
 }
+cartpole-training-compile() {  # PPO under each candidate compile-option set, then DQN and rejax (issue 7)
+  step ${COMPILE_LIMIT:-130} python3 benchmarks/training.py --algos ppo --peers none --isolate --out "$RES" \
+    --xla ${XLA_SWEEP:-library,autotune-off,none} --tag "$TAG-compile" --overwrite
+  step ${PEER_LIMIT:-110} python3 benchmarks/training.py --algos ${PEER_ALGOS:-ppo,dqn} --isolate --out "$RES" \
+    --xla ${XLA_BEST:-library} --tag "$TAG-vs-rejax" --overwrite
+}
 cartpole-table() { step 150 python3 benchmarks/cartpole_table.py --out "$RES" --tag "$TAG" --overwrite; }
 aircraft() { step 90 python3 benchmarks/aircraft_capacity.py --out "$RES"; }
 greenhouse() {
@@ -47,7 +53,12 @@ greenhouse() {
 }
 croprow() { step ${CROPROW_LIMIT:-200} python3 benchmarks/croprow_throughput.py --out "$RES"; }
 croprow-profile() {  # the env step split into physics, LiDAR, reset, contact
-  step 80 python3 benchmarks/croprow_profile.py --n-envs 8192 --json "$RES/croprow_profile_8192.json"
+  step 80 python3 benchmarks/croprow_profile.py --n-envs 8192 --lidar ${CROPROW_LIDAR:-tiered} \
+    --json "$RES/croprow_profile_8192.json"
+}
+croprow-physics() {  # MJX solver/substep variants, physics alone (accuracy is checked on the CPU)
+  step ${PHYSICS_LIMIT:-90} python3 benchmarks/croprow_physics_variants.py --out "$RES/croprow_physics_gpu" \
+    --n-envs 8192 --skip-accuracy --repeats 5 --variants ${PHYSICS_VARIANTS:-10:4:4,10:3:4,10:1:4,5:4:4}
 }
 croprow-lidar-test() {  # the LiDAR against MuJoCo's mj_ray on the GPU (TF32 would break it)
   step ${LIDAR_TEST_LIMIT:-90} python3 -m pytest -q -p no:cacheprovider tests/test_croprow.py -k "mj_ray or noise"

@@ -65,8 +65,11 @@ def scan_fn():
         rot = L.rotation(pose[3], pose[4], pose[5])
         o, dirs = L.beam_rays(pose[:3], rot, mount, ang)
         cand = L.window(f, o[0], 128, L.RANGE_MAX + 0.1)
+        near = L.window(f, o[0], L.TIER_NEAR_WINDOW, L.TIER_NEAR_REACH)
         return (o, dirs, L.cast(o, dirs, cand, mode="dense"),
-                L.cast(o, dirs, cand, mode="sparse", angles=ang, rot=rot))
+                L.cast(o, dirs, cand, mode="sparse", angles=ang, rot=rot),
+                L.cast(o, dirs, cand, mode="sparse", angles=ang, rot=rot, int_keys=False),
+                L.cast(o, dirs, cand, mode="tiered", angles=ang, rot=rot, near=near))
 
     return jax.jit(jax.vmap(one, in_axes=(None, 0)))
 
@@ -94,7 +97,8 @@ def test_lidar_matches_mujoco_mj_ray_1000_poses(scan_fn):
         mujoco.mj_forward(m, d)
         poses = _poses(rng, f, 200)
         xs, ys = np.asarray(f.x)[np.asarray(f.valid)], np.asarray(f.y)[np.asarray(f.valid)]
-        origins, dirs, dense, sparse = (np.asarray(a) for a in scan_fn(f, jnp.asarray(poses)))
+        origins, dirs, dense, sparse, sparse_float, tiered = (np.asarray(a) for a in scan_fn(f, jnp.asarray(poses)))
+        np.testing.assert_array_equal(sparse, sparse_float)  # the int32-keyed scatter-min is the float min
         gid = np.zeros(L.N_BEAMS, np.int32)
         dist = np.zeros(L.N_BEAMS)
         rs = np.asarray(f.r)[np.asarray(f.valid)]
@@ -115,6 +119,7 @@ def test_lidar_matches_mujoco_mj_ray_1000_poses(scan_fn):
             if clear > 0.14:
                 np.testing.assert_array_equal(sparse[i] < L.RANGE_MAX, ref_hit)
                 np.testing.assert_allclose(sparse[i][hit], dense[i][hit], atol=1e-5)
+                np.testing.assert_array_equal(tiered[i], sparse[i])  # same tests, fewer of them: same bits
                 n_sparse += 1
             n_hits += hit.sum()
             n_ground += (gid == 0).sum()  # geom 0 is the ground plane
@@ -334,6 +339,12 @@ def test_params_validated():
         jaxrl_ag.make("croprow-gt", spacing_min=1.2)
     with pytest.raises(ValueError, match="lidar_mode"):
         CropRow(lidar_mode="fast")
+    # the tiered LiDAR's far tier is exact only up to its stalk radius: thicker stalks are refused
+    with pytest.raises(ValueError, match="tiered.*radius_max"):
+        jaxrl_ag.make("croprow", planar=True, lidar_mode="tiered", radius_max=0.03)
+    jaxrl_ag.make("croprow", planar=True, lidar_mode="sparse", radius_max=0.03)
+    with pytest.raises(ValueError, match="window"):  # 0.17 m stalks reach farther: 112 per row are too few
+        jaxrl_ag.make("croprow", planar=True, lidar_mode="sparse", radius_max=0.17)
 
 
 def test_start_beyond_row_end_rejected():

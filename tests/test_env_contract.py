@@ -19,7 +19,7 @@ FUZZ_SHAPE = (100, 1000)
 # fuzzed on rough ground in tests/test_croprow.py).
 MAKE = {
     "greenhouse": {"max_steps": 240},  # a 2880-h season would not end inside the fuzz run
-    "croprow": {"planar": True, "lidar_mode": "sparse"},  # MJX compiles for ~35 s per program on this CPU
+    "croprow": {"planar": True},  # the default LiDAR ("tiered"); MJX compiles for ~35 s per program on this CPU
     "croprow-gt": {"planar": True},
 }
 

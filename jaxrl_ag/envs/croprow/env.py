@@ -130,16 +130,18 @@ class CropRow(Env[CropRowState, CropRowParams]):
     """Row following from the 1081-beam LiDAR (`gt=False`) or from ground-truth features (`gt=True`).
 
     Static settings: `planar` (kinematic planar base instead of the MJX wheeled robot), `row_length` (m),
-    `window` (stalks per row the LiDAR tests), `lidar_mode` ("dense" or "sparse", lidar.py), `n_sub`
+    `window` (stalks per row the LiDAR tests; the default 112 is the least that holds every stalk within
+    its reach), `lidar_mode` ("tiered", the default, "sparse" or "dense": the same exact ranges from
+    fewer or more ray-stalk tests, see lidar.py), `n_sub`
     (physics substeps per 0.1 s), `solver_iterations` and `ls_iterations` (MJX's Newton-iteration and
     line-search caps per substep, robot.py; the wheeled robot only; ints >= 1).
     """
 
-    def __init__(self, gt: bool = False, planar: bool = False, row_length: float = 120.0, window: int = 128,
-                 lidar_mode: str = "dense", n_sub: int = 10, solver_iterations: int = M.SOLVER_ITERATIONS,
+    def __init__(self, gt: bool = False, planar: bool = False, row_length: float = 120.0, window: int = 112,
+                 lidar_mode: str = "tiered", n_sub: int = 10, solver_iterations: int = M.SOLVER_ITERATIONS,
                  ls_iterations: int = M.LS_ITERATIONS):
-        if lidar_mode not in ("dense", "sparse"):
-            raise ValueError(f"lidar_mode must be 'dense' or 'sparse', got {lidar_mode!r}")
+        if lidar_mode not in ("dense", "sparse", "tiered"):
+            raise ValueError(f"lidar_mode must be 'dense', 'sparse' or 'tiered', got {lidar_mode!r}")
         # The LiDAR window must hold every stalk within its reach on either side at the densest field.
         min_window = math.ceil(2 * (L.RANGE_MAX + 0.1) * 9.0) + 2
         if not row_length > 0 or int(window) < min_window or int(n_sub) < 1:
@@ -181,7 +183,9 @@ class CropRow(Env[CropRowState, CropRowParams]):
         origin, dirs = L.beam_rays(jnp.stack([x, y, z]), rot, jnp.asarray(M.LIDAR_MOUNT, jnp.float32),
                                    jnp.asarray(self._angles))
         cand = L.window(s.field, origin[0], self.window, L.RANGE_MAX + params.radius_max + 0.05)
-        r = L.cast(origin, dirs, cand, mode=self.lidar_mode, angles=jnp.asarray(self._angles), rot=rot)
+        near = L.window(s.field, origin[0], L.TIER_NEAR_WINDOW, L.TIER_NEAR_REACH) if self.lidar_mode == "tiered" \
+            else None
+        r = L.cast(origin, dirs, cand, mode=self.lidar_mode, angles=jnp.asarray(self._angles), rot=rot, near=near)
         if key is not None:
             r = L.add_noise(key, r, params.lidar_noise_std, params.lidar_dropout)
         return r
@@ -213,6 +217,14 @@ class CropRow(Env[CropRowState, CropRowParams]):
         static settings (x0_max < row_length: an episode must start before the row's end). `jaxrl_ag.make`
         and `reset` (on concrete, untraced params) call it."""
         params.validate()
+        r_max = float(np.max(np.asarray(params.radius_max)))
+        need = math.ceil(2 * (L.RANGE_MAX + r_max + 0.05) * float(np.max(np.asarray(params.density_max)))) + 2
+        if self.window < need:
+            raise ValueError(f"croprow window ({self.window} stalks per row) must hold every stalk within the LiDAR's "
+                             f"reach at density_max and radius_max: >= {need}; pass a larger window")
+        if self.lidar_mode == "tiered" and r_max > L.TIER_RADIUS_MAX:
+            raise ValueError(f"croprow lidar_mode 'tiered' is exact for stalk radii up to {L.TIER_RADIUS_MAX} m; "
+                             f"radius_max is {r_max} m: use lidar_mode 'sparse' or 'dense'")
         x0_max = float(np.max(np.asarray(params.x0_max)))
         if not x0_max < self.row_length:
             raise ValueError(f"croprow x0_max ({x0_max} m) must be < row_length ({self.row_length} m): the episode "

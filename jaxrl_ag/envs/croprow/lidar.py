@@ -22,6 +22,13 @@ Two kernels give identical ranges where both apply:
   r spans asin(r/d) rad, a few beams), combined with a scatter-min: ~1081*4*window/`sparse_width` times
   fewer tests. Exact while every stalk is farther than r_max / sin(sparse_width/2 * pi/720) from the sensor
   (0.13 m for 2 x 32 beams and 1.8 cm stalks: closer than that the chassis already touches the stalk).
+- `"tiered"`: `"sparse"` with the width set by distance: every candidate gets `TIER_FAR_WIDTH` beams (enough
+  from `TIER_NEAR_REACH` on, for stalks up to `TIER_RADIUS_MAX`), and the stalks of a second, short window
+  around the sensor (`TIER_NEAR_WINDOW` per row, all those within `TIER_NEAR_REACH`) get `sparse_width`.
+  A stalk in both sets is tested twice, which a min does not notice, so the ranges equal `"sparse"`'s
+  bit for bit, with ~2.3x fewer tests and scatter updates.
+The scatter-min runs on the ranges' int32 bit patterns (for non-negative floats and +inf the integer order is
+the float order), which GPUs do with a native atomic min instead of a compare-and-swap loop.
 """
 
 from __future__ import annotations
@@ -38,6 +45,16 @@ N_BEAMS = 1081
 ANGLE_MIN = -3 * math.pi / 4
 ANGLE_STEP = math.pi / 720
 RANGE_MAX = 6.0
+# "tiered" kernel (see the module docstring). A stalk of radius r at distance d spans asin(r/d) / ANGLE_STEP
+# beams either side of its bearing, which lies within half a beam of the nearest beam k0; beams k0 - W/2 ..
+# k0 + W/2 - 1 cover it while asin(r/d) / ANGLE_STEP <= W/2 - 1.5. At W = 16, r = 1.8 cm, d = 1 m that is
+# 4.1 <= 6.5 beams: a factor 1.5 of margin for the beam plane's tilt.
+TIER_FAR_WIDTH = 16
+TIER_NEAR_REACH = 1.0  # m
+TIER_RADIUS_MAX = 0.018  # m, the largest stalk radius the far tier is exact for (CropRowParams default)
+# Stalks per row within +-TIER_NEAR_REACH: field.py puts stalk i at (i + 0.5 + u_i) / density, |u_i| < 1/2,
+# so an interval of length l holds fewer than density * l + 2 of them: at most 19 for l = 2 m, 9 plants/m.
+TIER_NEAR_WINDOW = 20
 
 
 def beam_angles(n_beams: int = N_BEAMS) -> np.ndarray:
@@ -136,42 +153,77 @@ def window(f: Field, x0: jax.Array, size: int, reach: float) -> tuple[jax.Array,
     return tuple(c.reshape(N_ROWS * size) for c in cols)
 
 
+def _offsets(cand: tuple[jax.Array, ...], origin: jax.Array, rmax: float) -> tuple[jax.Array, ...]:
+    """Sensor-to-stalk offsets as exact two-term sums, and which candidates cannot be hit (out of reach or
+    invalid): (rx, rxe, ry, rye, r, h, skip), each like the candidates."""
+    cx, cy, cr, ch, cv = cand
+    rx, rxe = _two_diff(cx, origin[0])
+    ry, rye = _two_diff(cy, origin[1])
+    return rx, rxe, ry, rye, cr, ch, (jnp.abs(rx) > rmax + cr + 0.01) | ~cv
+
+
+def _beam_tests(off, oz, rot, width: int, n: int, beams) -> tuple[jax.Array, jax.Array]:
+    """For each candidate, the `width` beams around its bearing: (beam indices, entry t or +inf), (C, width)."""
+    rx, rxe, ry, rye, cr, ch, skip = off
+    dx, dy, dz, a, sa = beams
+    # bearing of each stalk in the body frame -> nearest beam index
+    px, py = rx + rxe, ry + rye
+    b1, b2, b3, b4 = _bar(rot[0, 0] * px, rot[1, 0] * py, rot[0, 1] * px, rot[1, 1] * py)
+    bx, by = b1 + b2, b3 + b4
+    k0 = jnp.round((jnp.arctan2(by, bx) - ANGLE_MIN) / ANGLE_STEP).astype(jnp.int32)
+    k = k0[:, None] + jnp.arange(-(width // 2), width - width // 2)[None, :]
+    inb = (k >= 0) & (k < n)
+    kc = jnp.clip(k, 0, n - 1)
+    ts = _hit_t(rx[:, None], rxe[:, None], ry[:, None], rye[:, None], cr[:, None], ch[:, None], oz,
+                dx[kc], dy[kc], dz[kc], a[kc], sa[kc])
+    return kc, jnp.where(inb & ~skip[:, None], ts, jnp.inf)
+
+
+def _scatter_min(n: int, idx: jax.Array, t: jax.Array, int_keys: bool) -> jax.Array:
+    """out[k] = min(+inf, t[j] for idx[j] == k), (n,). `t` > 0 or +inf, so its int32 bit patterns order as
+    the floats do and the min can run as an integer atomic; the result is the same bits either way."""
+    if not int_keys:
+        return jnp.full((n,), jnp.inf, jnp.float32).at[idx].min(t)
+    keys = jax.lax.bitcast_convert_type(t.astype(jnp.float32), jnp.int32)
+    out = jnp.full((n,), 0x7F800000, jnp.int32).at[idx].min(keys)  # 0x7F800000: the bits of +inf
+    return jax.lax.bitcast_convert_type(out, jnp.float32)
+
+
 def cast(origin: jax.Array, dirs: jax.Array, cand: tuple[jax.Array, ...], rmax: float = RANGE_MAX,
          mode: str = "dense", sparse_width: int = 64, angles: jax.Array | None = None,
-         rot: jax.Array | None = None) -> jax.Array:
+         rot: jax.Array | None = None, near: tuple[jax.Array, ...] | None = None,
+         int_keys: bool = True) -> jax.Array:
     """Exact ranges (m) of rays from `origin` (3,) along `dirs` (R, 3) (units of |dir|) against candidate
     stalks `cand` = (cx, cy, r, h, valid) and the soil plane z = 0; misses and hits beyond `rmax` give
-    `rmax`. Returns (R,) float32. `mode="sparse"` needs the beam `angles` (R,) and body rotation `rot`."""
-    cx, cy, cr, ch, cv = cand
-    ox, oy, oz = origin[0], origin[1], origin[2]
-    rx, rxe = _two_diff(cx, ox)
-    ry, rye = _two_diff(cy, oy)
-    far = (jnp.abs(rx) > rmax + cr + 0.01) | ~cv
+    `rmax`. Returns (R,) float32. `mode="sparse"` and `"tiered"` need the beam `angles` (R,) and the body
+    rotation `rot` (3, 3); `"tiered"` also the `near` candidates (`window(f, x, TIER_NEAR_WINDOW,
+    TIER_NEAR_REACH)`). `int_keys` picks the scatter-min's key type (same result; a speed knob)."""
+    if mode not in ("dense", "sparse", "tiered"):
+        raise ValueError(f"unknown lidar mode {mode!r}; valid: dense, sparse, tiered")
+    if mode == "tiered" and near is None:
+        raise ValueError("lidar mode 'tiered' needs the `near` candidates")
+    oz = origin[2]
+    off = _offsets(cand, origin, rmax)
     dx, dy, dz = dirs[:, 0], dirs[:, 1], dirs[:, 2]
     ax, ay = _bar(dx * dx, dy * dy)
     (a,) = _bar(ax + ay)
     sa = jnp.sqrt(a)
     (t_ground,) = _bar(jnp.where((dz < 0) & (oz > 0), -oz / jnp.where(dz < 0, dz, -1.0), jnp.inf))
+    n = dirs.shape[0]
     if mode == "dense":
+        rx, rxe, ry, rye, cr, ch, skip = off
         t = _hit_t(rx[None], rxe[None], ry[None], rye[None], cr[None], ch[None], oz,
                    dx[:, None], dy[:, None], dz[:, None], a[:, None], sa[:, None])
-        t = jnp.where(far[None], jnp.inf, t).min(1)
-    elif mode == "sparse":
-        n = dirs.shape[0]
-        # bearing of each stalk in the body frame -> nearest beam index
-        px, py = rx + rxe, ry + rye
-        b1, b2, b3, b4 = _bar(rot[0, 0] * px, rot[1, 0] * py, rot[0, 1] * px, rot[1, 1] * py)
-        bx, by = b1 + b2, b3 + b4
-        k0 = jnp.round((jnp.arctan2(by, bx) - ANGLE_MIN) / ANGLE_STEP).astype(jnp.int32)
-        k = k0[:, None] + jnp.arange(-(sparse_width // 2), sparse_width - sparse_width // 2)[None, :]
-        inb = (k >= 0) & (k < n)
-        kc = jnp.clip(k, 0, n - 1)
-        ts = _hit_t(rx[:, None], rxe[:, None], ry[:, None], rye[:, None], cr[:, None], ch[:, None], oz,
-                    dx[kc], dy[kc], dz[kc], a[kc], sa[kc])
-        ts = jnp.where(inb & ~far[:, None], ts, jnp.inf)
-        t = jnp.full((n,), jnp.inf, jnp.float32).at[kc.reshape(-1)].min(ts.reshape(-1))
+        t = jnp.where(skip[None], jnp.inf, t).min(1)
     else:
-        raise ValueError(f"unknown lidar mode {mode!r}; valid: dense, sparse")
+        beams = (dx, dy, dz, a, sa)
+        if mode == "sparse":
+            tests = [_beam_tests(off, oz, rot, sparse_width, n, beams)]
+        else:
+            tests = [_beam_tests(off, oz, rot, TIER_FAR_WIDTH, n, beams),
+                     _beam_tests(_offsets(near, origin, rmax), oz, rot, sparse_width, n, beams)]
+        idx = jnp.concatenate([k.reshape(-1) for k, _ in tests])
+        t = _scatter_min(n, idx, jnp.concatenate([ts.reshape(-1) for _, ts in tests]), int_keys)
     t = jnp.minimum(t, t_ground)
     return jnp.where(t < rmax, t, rmax).astype(jnp.float32)
 
