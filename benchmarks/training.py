@@ -53,7 +53,15 @@ SWEEP = {
 }
 
 
-XLA_CHOICES = {"library": COMPILER_OPTIONS, "none": {}}
+# Compile-option sets to compare (`--xla a,b,...`): the library's, XLA's defaults, and alternatives (each a
+# DebugOptions field; the CPU backend ignores the xla_gpu_* ones but honours the LLVM level).
+XLA_CHOICES = {
+    "library": COMPILER_OPTIONS,
+    "none": {},
+    "autotune-off": {"xla_gpu_autotune_level": 0},  # the library's options before the fourth session
+    "llvm-o0": {**COMPILER_OPTIONS, "xla_backend_optimization_level": 0},
+    "no-cmdbuf": {**COMPILER_OPTIONS, "xla_gpu_enable_command_buffer": ""},  # no CUDA-graph capture
+}
 
 
 def compile_and_run(train, keys, xla: str):
@@ -160,15 +168,20 @@ def main(argv=None) -> int:
     p.add_argument("--overwrite", action="store_true")
     p.add_argument("--isolate", action="store_true",
                    help="measure every configuration in a fresh process (compile times then all start cold)")
-    p.add_argument("--xla", choices=sorted(XLA_CHOICES), default="library",
-                   help="compile options for ours: the library's (COMPILER_OPTIONS, what `jaxrl-ag train` uses) "
-                        "or none (XLA's defaults)")
+    p.add_argument("--xla", default="library",
+                   help="compile options for ours, a comma list (each configuration runs once per entry) of "
+                        f"{', '.join(XLA_CHOICES)}: library = COMPILER_OPTIONS (what `jaxrl-ag train` uses), "
+                        "none = XLA's defaults")
     p.add_argument("--peer-xla", choices=sorted(XLA_CHOICES), default="none",
                    help="compile options for rejax: none (as its users run it) or the library's")
     p.add_argument("--only", default=None, help=argparse.SUPPRESS)  # one configuration, one JSON line
     args = p.parse_args(argv)
     if args.only:
         return _run_one(args.only, args)
+    xlas = [x for x in args.xla.split(",") if x]
+    bad = [x for x in xlas if x not in XLA_CHOICES]
+    if bad or not xlas:
+        p.error(f"unknown --xla {bad or args.xla!r}; valid: {', '.join(XLA_CHOICES)}")
     algos = [a for a in args.algos.split(",") if a]
     tag = args.tag or jax.devices()[0].device_kind.replace(" ", "_")
     path = os.path.join(args.out, f"training_{tag}.json")
@@ -178,20 +191,21 @@ def main(argv=None) -> int:
     runs = {k: v for k, v in DEFAULTS.items() if v[0] in algos}
     if args.variants == "sweep":
         runs.update({k: v for k, v in SWEEP.items() if v[0] in algos})
-    names = list(runs) + ([f"rejax-{a}" for a in ("ppo", "dqn") if a in algos] if args.peers == "rejax" else [])
+    names = [(n, x) for n in runs for x in xlas]
+    names += [(f"rejax-{a}", args.peer_xla) for a in ("ppo", "dqn") if a in algos] if args.peers == "rejax" else []
     rows = []
     device = jax.devices()[0].device_kind
     print(f"# {device}, jax {jax.__version__}, {args.seeds} seeds per configuration"
           f"{', each in a fresh process' if args.isolate else ''}", flush=True)
-    for name in names:
+    for name, xla in names:
         if args.isolate:
             cmd = [sys.executable, __file__, "--only", name, "--seeds", str(args.seeds),
-                   "--eval-episodes", str(args.eval_episodes), "--xla", args.xla, "--peer-xla", args.peer_xla]
+                   "--eval-episodes", str(args.eval_episodes), "--xla", xla, "--peer-xla", args.peer_xla]
             proc = subprocess.run(cmd, capture_output=True, text=True)
             lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("{")]
-            row = json.loads(lines[-1]) if lines else {"variant": name, "error": proc.stderr[-500:]}
+            row = json.loads(lines[-1]) if lines else {"variant": name, "xla": xla, "error": proc.stderr[-500:]}
         else:
-            row = _measure(name, args, runs)
+            row = _measure(name, argparse.Namespace(**{**vars(args), "xla": xla}), runs)
         rows.append(row)
         print(json.dumps({k: v for k, v in row.items() if k != "config"}), flush=True)
     os.makedirs(args.out, exist_ok=True)

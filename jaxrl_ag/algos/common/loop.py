@@ -23,12 +23,21 @@ from flax import struct
 from jaxrl_ag.algos.common.evaluate import ActFn, EvalResult, evaluate
 from jaxrl_ag.core.env import Env
 
-# XLA options for compiling a training run. Our networks are a few 64-unit layers, so XLA:GPU's GEMM
-# autotuning (timing candidate cuBLAS/Triton kernels for each of the program's ~13 batched matmul shapes)
-# spends compile time where, at these sizes, the kernel choice hardly matters. Not yet measured on a GPU:
-# `benchmarks/training.py --xla none` (XLA's defaults) against the default `--xla library` compares them.
-# Pass to `jax.jit(f).lower(...).compile(compiler_options=COMPILER_OPTIONS)`; CPU ignores them.
-COMPILER_OPTIONS: dict[str, Any] = {"xla_gpu_autotune_level": 0}
+# XLA options for compiling a training run (DebugOptions fields). Our networks are a few 64-unit layers, where
+# the choice of matmul kernel hardly matters, so compile time is spent elsewhere:
+# - no GEMM autotuning (timing candidate cuBLAS/Triton kernels for each of the program's batched matmul shapes);
+# - matmuls through cuBLAS, not Triton-generated kernels (Triton codegen is slow to compile);
+# - LLVM at -O1 instead of -O3.
+# Measured on one H200 (jax 0.11.2, benchmarks/training.py --xla ..., 16-seed PPO on cartpole, each in a fresh
+# process, `benchmarks/results/training_NVIDIA_H200-compile.json`): compile 6.80 s with autotuning off alone,
+# 6.02 s without Triton GEMMs as well, 5.89 s with -O1 too, the run unchanged (1.53 / 1.49 / 1.50 s). On the
+# 2-core CPU, -O1 cut PPO's compile from 18.9 to 12.0 s and DQN's from 16.7 to 7.1 s at equal run time
+# (-O0 made the runs 2-3x slower). Pass to `jax.jit(f).lower(...).compile(compiler_options=COMPILER_OPTIONS)`.
+COMPILER_OPTIONS: dict[str, Any] = {
+    "xla_gpu_autotune_level": 0,
+    "xla_gpu_enable_triton_gemm": False,
+    "xla_backend_optimization_level": 1,
+}
 
 
 @struct.dataclass
