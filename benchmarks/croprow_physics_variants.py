@@ -16,10 +16,16 @@ For each variant, accuracy first, timing second:
     driven first: the solver's while-loop runs until every env converges, so a state at rest would
     understate it); first-call time (compile + run) and best of `--repeats` runs after it.
 
+`--tune key=value,...` retunes the model (reference and variants alike; keys: mjcf.TUNE_KEYS, `k_yaw`, `chi`,
+defaults = today's model), `--vs-today` adds errors vs today's model at 10:4:4, `--skip-reference` skips the
+reference run (criteria only, for sweeps).
+
 The JSON is rewritten after each variant (a GPU run cut short keeps what it has), then an MD table.
 
     python benchmarks/croprow_physics_variants.py --out benchmarks/results/croprow_physics_cpu --n-envs 256
     python benchmarks/croprow_physics_variants.py --out /tmp/x --smoke                     # < 60 s, CPU
+    python benchmarks/croprow_physics_variants.py --out /tmp/y --variants 5:4:4,10:4:4 --skip-timing --vs-today \
+        --tune 'k_yaw=0.5,armature=0.06,chi=2.25'                                         # retuned model
 """
 
 from __future__ import annotations
@@ -62,22 +68,47 @@ def name_of(v: tuple[int, int, int, str]) -> str:
     return f"{v[0]}:{v[1]}:{v[2]}" + ("" if v[3] == M.INTEGRATOR else f":{v[3]}")
 
 
+def parse_tune(spec: str) -> tuple:
+    """`key=value,...` (keys: M.TUNE_KEYS, `k_yaw`, `chi`; e.g. `armature=0.04,solref=0.04 1,cone=elliptic`)
+    -> sorted ((key, value), ...), numbers as float (condim, noslip_iterations as int). Empty: today's model."""
+    out = {}
+    for item in filter(None, (t.strip() for t in spec.split(","))):
+        k, sep, val = item.partition("=")
+        k, val = k.strip(), val.strip()
+        if not sep or k not in (*M.TUNE_KEYS, "k_yaw", "chi"):
+            raise ValueError(f"tune {item!r}: expected key=value with key in {(*M.TUNE_KEYS, 'k_yaw', 'chi')}")
+        if k in ("condim", "noslip_iterations"):
+            val = int(val)
+        elif k in ("armature", "kv", "torque", "damping", "impratio", "k_yaw", "chi"):
+            val = float(val)
+        out[k] = val
+    return tuple(sorted(out.items()))
+
+
 @contextlib.contextmanager
-def _integrator(integ: str):
-    """CropRow has no integrator setting (only the solver caps): for an Euler variant, the env's `R.step`
-    call gets `integrator=` bound while the rollout is traced (benchmark only)."""
-    if integ == M.INTEGRATOR:
+def _bound(integ: str, tune: tuple = ()):
+    """CropRow has no integrator or retune settings (only the solver caps): for an Euler variant or a retuned
+    model, the env's `R.step` call gets `integrator=`, `tune=`, `k_yaw=`, `chi=` bound while the rollout is
+    traced (benchmark only)."""
+    kw = {} if integ == M.INTEGRATOR else {"integrator": integ}
+    t = dict(tune)
+    for k in ("k_yaw", "chi"):
+        if k in t:
+            kw[k] = t.pop(k)
+    if t:
+        kw["tune"] = tuple(sorted(t.items()))
+    if not kw:
         yield
         return
     orig = R.step
-    R.step = functools.partial(orig, integrator=integ)
+    R.step = functools.partial(orig, **kw)
     try:
         yield
     finally:
         R.step = orig
 
 
-def rollout(v: tuple[int, int, int, str], actions: np.ndarray, rough: np.ndarray) -> np.ndarray:
+def rollout(v: tuple[int, int, int, str], actions: np.ndarray, rough: np.ndarray, tune: tuple = ()) -> np.ndarray:
     """The tests' `wheeled` fixture: (2, 7, B, T) = [flat runs, rough runs] x (v, w, v_cmd, pitch, roll, z, ok)."""
     n_sub, it, ls, integ = v
     env = CropRow(gt=True, planar=False, n_sub=n_sub, solver_iterations=it, ls_iterations=ls)
@@ -100,7 +131,7 @@ def rollout(v: tuple[int, int, int, str], actions: np.ndarray, rough: np.ndarray
     base = env.default_params
     flat = base.replace(soil_rms_slope_max_deg=0.0, y0_max=0.0, yaw0_max=0.0)
     roughp = base.replace(soil_rms_slope_max_deg=5.0)
-    with _integrator(integ):
+    with _bound(integ, tune):
         f = jax.jit(run)  # one compile for both calls (params are traced), as the tests' fixture
         return np.stack([np.asarray(f(flat, jnp.asarray(actions), jax.random.key(0))),
                          np.asarray(f(roughp, jnp.asarray(rough), jax.random.key(2)))])
@@ -141,7 +172,7 @@ def criteria(o: np.ndarray, rough: np.ndarray) -> dict:
     return c
 
 
-def summarize(o: np.ndarray, ref: np.ndarray | None) -> dict:
+def summarize(o: np.ndarray, ref: np.ndarray | None, today: np.ndarray | None = None) -> dict:
     """Mean v, w over 1-4 s per command; errors vs the reference run and vs the command; tilt and z."""
     mv, mw = o[0][:, 10:].mean(1), o[1][:, 10:].mean(1)
     r = {"mean_v": mv.round(5).tolist(), "mean_w": mw.round(5).tolist(),
@@ -163,10 +194,16 @@ def summarize(o: np.ndarray, ref: np.ndarray | None) -> dict:
         # per-step trajectories (odometry v, w), RMS over the 1-4 s window and all commands
         r["rms_v_traj_vs_ref"] = float(np.sqrt(np.mean((o[0][:, 10:] - ref[0][:, 10:]) ** 2)))
         r["rms_w_traj_vs_ref"] = float(np.sqrt(np.mean((o[1][:, 10:] - ref[1][:, 10:]) ** 2)))
+    if today is not None:  # vs today's model (10:4:4, default constants)
+        tv, tw = today[0][:, 10:].mean(1), today[1][:, 10:].mean(1)
+        r["max_err_v_vs_today"] = float(np.abs(mv - tv).max())
+        r["max_err_w_vs_today"] = float(np.abs(mw - tw).max())
+        r["rms_v_traj_vs_today"] = float(np.sqrt(np.mean((o[0][:, 10:] - today[0][:, 10:]) ** 2)))
+        r["rms_w_traj_vs_today"] = float(np.sqrt(np.mean((o[1][:, 10:] - today[1][:, 10:]) ** 2)))
     return r
 
 
-def time_physics(v: tuple[int, int, int, str], n: int, repeats: int) -> dict:
+def time_physics(v: tuple[int, int, int, str], n: int, repeats: int, tune: tuple = ()) -> dict:
     """ms per control step of the physics alone over n envs (vmap of robot.step, jitted)."""
     n_sub, it, ls, integ = v
     kv, kw, kx = jax.random.split(jax.random.key(3), 3)
@@ -174,8 +211,11 @@ def time_physics(v: tuple[int, int, int, str], n: int, repeats: int) -> dict:
     wc = jax.random.uniform(kw, (n,), minval=-0.9, maxval=0.9)
     x = jax.random.uniform(kx, (n,), minval=0.0, maxval=100.0)
     s = jax.vmap(lambda x: R.init_state(x, jnp.float32(0.0), jnp.float32(0.0), False))(x)
+    t = dict(tune)
+    kw = {k: t.pop(k) for k in ("k_yaw", "chi") if k in t}
     f = jax.jit(jax.vmap(lambda s, v_, w_: R.step(s, v_, w_, jnp.float32(0.05), False, n_sub, iterations=it,
-                                                   ls_iterations=ls, integrator=integ)))
+                                                   ls_iterations=ls, integrator=integ,
+                                                   tune=tuple(sorted(t.items())), **kw)))
     t0 = time.perf_counter()
     s = jax.block_until_ready(f(s, vc, wc))
     first = time.perf_counter() - t0
@@ -195,21 +235,26 @@ def write(out: str, res: dict) -> None:
     with open(os.path.join(out, "croprow_physics_variants.json"), "w") as fh:
         json.dump(res, fh, indent=1)
     base = next((r for r in res["variants"] if r["variant"] == "10:4:4" and "timing" in r), None)
+    f4 = lambda a, k: f"{a[k]:.4f}" if k in a else "-"  # noqa: E731
     lines = [f"# Crop-row physics variants ({res['device']}, jax {res['jax']}, mujoco {res['mujoco']})", "",
-             f"Reference: {res['reference']['variant']}. Accuracy: 40 control steps from rest on flat ground "
+             f"Model: {res['tune'] or 'today'}" + (" (reference and variants retuned alike)" if res["tune"] else "")
+             + ". " + f"Reference: {res['reference']['variant']}. Accuracy: 40 control steps from rest on flat ground "
              "under tests/test_croprow.py COMMANDS, means over 1-4 s. Timing: vmap of robot.step over "
              f"{res['n_envs']} envs, one 0.1 s control step, best of {res['repeats']}.", "",
              "| variant | straight test | turn test | NaN/rough test | all | max err v vs ref (m/s) | "
-             "max err w vs ref (rad/s) | turn err/tol | max abs pitch, roll (rad) | z range (m) | ms / step | "
-             "x of 10:4:4 | first call (s) |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "max err w vs ref (rad/s) | max err v, w vs today's 10:4:4 | straight max abs w, tilt, z err | "
+             "turn err/tol | max abs pitch, roll (rad) | z range (m) | ms / step | x of 10:4:4 | first call (s) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in res["variants"]:
         a, c, t = r.get("accuracy"), r.get("criteria"), r.get("timing")
         yes = lambda b: "pass" if b else "FAIL"  # noqa: E731
         acc = (f"{yes(c['test_straight_drive'])} | {yes(c['test_commanded_turn'])} | {yes(c['test_no_nan_rough'])} | "
-               f"{yes(c['pass_all'])} | {a['max_err_v_vs_ref']:.4f} | {a['max_err_w_vs_ref']:.4f} | "
-               f"{a['turn_w_err_over_tol']:.2f} | {a['max_abs_pitch']:.3f}, {a['max_abs_roll']:.3f} | "
-               f"{a['z_min']:.3f}-{a['z_max']:.3f}") if a else " | ".join(["-"] * 9)
+               f"{yes(c['pass_all'])} | {f4(a, 'max_err_v_vs_ref')} | {f4(a, 'max_err_w_vs_ref')} | "
+               f"{f4(a, 'max_err_v_vs_today')}, {f4(a, 'max_err_w_vs_today')} | "
+               f"{a['straight_max_abs_w_1_4s']:.3f}, {a['straight_max_tilt_1_4s']:.4f}, "
+               f"{a['straight_max_z_err_1_4s'] * 1e3:.2f} mm | {a['turn_w_err_over_tol']:.2f} | "
+               f"{a['max_abs_pitch']:.3f}, {a['max_abs_roll']:.3f} | "
+               f"{a['z_min']:.3f}-{a['z_max']:.3f}") if a else " | ".join(["-"] * 11)
         tim = (f"{t['ms_per_control_step']:.2f} | "
                + (f"{t['ms_per_control_step'] / base['timing']['ms_per_control_step']:.2f}" if base else "-")
                + f" | {t['first_call_s']:.1f}") if t else "- | - | -"
@@ -232,9 +277,14 @@ def main(argv=None) -> int:
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--skip-accuracy", action="store_true", help="timing only (no reference run)")
     ap.add_argument("--skip-timing", action="store_true", help="accuracy only")
+    ap.add_argument("--tune", default="", help="retuned model for reference and variants alike: key=value,... "
+                    f"(keys {M.TUNE_KEYS}, k_yaw, chi; e.g. 'armature=0.04,solref=0.04 1'; default today's)")
+    ap.add_argument("--skip-reference", action="store_true", help="no reference run (criteria only; sweeps)")
+    ap.add_argument("--vs-today", action="store_true", help="also errors vs today's model at 10:4:4")
     args = ap.parse_args(argv)
     variants = [parse_variant(s) for s in (args.variants or ("4:2:2" if args.smoke else DEFAULT_VARIANTS)).split(",")]
     ref_v = parse_variant(args.reference or ("4:2:2" if args.smoke else "20:100:50"))
+    tune = parse_tune(args.tune)
     n = args.n_envs or (16 if args.smoke else 8192)
     repeats = 2 if args.smoke else args.repeats
     os.makedirs(args.out, exist_ok=True)
@@ -242,15 +292,18 @@ def main(argv=None) -> int:
 
     res = {"device": jax.devices()[0].device_kind, "platform": jax.devices()[0].platform, "jax": jax.__version__,
            "mujoco": mujoco.__version__, "n_envs": n, "repeats": repeats, "smoke": args.smoke,
-           "commands": COMMANDS.tolist(), "reference": {"variant": name_of(ref_v)}, "variants": []}
+           "commands": COMMANDS.tolist(), "reference": {"variant": name_of(ref_v)}, "variants": [],
+           "tune": ",".join(f"{k}={v}" for k, v in tune)}
     t_all = time.perf_counter()
     flat_a, rough_a = test_actions()
-    ref = None
-    if not args.skip_accuracy:
+    ref = today = ref_out = None
+    if args.vs_today and not args.skip_accuracy:
+        today = rollout(parse_variant("10:4:4"), flat_a, rough_a)[0]
+    if not (args.skip_accuracy or args.skip_reference):
         t0 = time.perf_counter()
-        ref_out = rollout(ref_v, flat_a, rough_a)
+        ref_out = rollout(ref_v, flat_a, rough_a, tune)
         ref = ref_out[0]
-        res["reference"].update(summarize(ref, None), criteria=criteria(ref, ref_out[1]),
+        res["reference"].update(summarize(ref, None, today), criteria=criteria(ref, ref_out[1]),
                                 wall_s=time.perf_counter() - t0)
         print(f"reference {name_of(ref_v)}: mean v {res['reference']['mean_v']}, mean w {res['reference']['mean_w']}"
               f" ({res['reference']['wall_s']:.1f} s)", flush=True)
@@ -259,17 +312,23 @@ def main(argv=None) -> int:
         res["variants"].append(r)
         if not args.skip_accuracy:
             t0 = time.perf_counter()
-            o = ref_out if v == ref_v else rollout(v, flat_a, rough_a)
-            r["accuracy"], r["criteria"] = summarize(o[0], ref), criteria(o[0], o[1])
+            o = ref_out if v == ref_v and ref_out is not None else rollout(v, flat_a, rough_a, tune)
+            r["accuracy"], r["criteria"] = summarize(o[0], ref, today), criteria(o[0], o[1])
             r["accuracy"]["wall_s"] = time.perf_counter() - t0
             write(args.out, res)
             c = r["criteria"]
+            a = r["accuracy"]
             print(f"{r['variant']:<14} accuracy: pass_all={c['pass_all']} (straight {c['test_straight_drive']}, "
                   f"turn {c['test_commanded_turn']}, rough {c['test_no_nan_rough']}); err vs ref v "
-                  f"{r['accuracy']['max_err_v_vs_ref']:.4f} w {r['accuracy']['max_err_w_vs_ref']:.4f}; "
-                  f"max pitch {r['accuracy']['max_abs_pitch']:.3f} ({r['accuracy']['wall_s']:.1f} s)", flush=True)
+                  f"{a.get('max_err_v_vs_ref', math.nan):.4f} w {a.get('max_err_w_vs_ref', math.nan):.4f}; vs today v "
+                  f"{a.get('max_err_v_vs_today', math.nan):.4f} w {a.get('max_err_w_vs_today', math.nan):.4f}; "
+                  f"straight |w| {a['straight_max_abs_w_1_4s']:.3f} tilt {a['straight_max_tilt_1_4s']:.4f} z err "
+                  f"{a['straight_max_z_err_1_4s'] * 1e3:.2f} mm; turn err/tol {a['turn_w_err_over_tol']:.2f}; "
+                  f"mean v {a['mean_v']}, w {a['mean_w']}; failed: {[k for k, b in c.items() if not b]} "
+                  f"({a['wall_s']:.1f} s)",
+                  flush=True)
         if not args.skip_timing:
-            r["timing"] = time_physics(v, n, repeats)
+            r["timing"] = time_physics(v, n, repeats, tune)
             write(args.out, res)
             t = r["timing"]
             print(f"{r['variant']:<14} timing: {t['ms_per_control_step']:.3f} ms per control step of {n} envs "

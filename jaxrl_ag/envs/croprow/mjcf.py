@@ -35,16 +35,29 @@ INTEGRATOR = "implicitfast"  # MuJoCo integrator: actuator kv and joint damping 
 INTEGRATORS = ("implicitfast", "Euler")  # the two MJX steps at one force evaluation per step
 
 
-def robot_body(pos=(0.0, 0.0, WHEEL_RADIUS), quat=(1.0, 0.0, 0.0, 0.0), free: bool = True) -> str:
-    """The robot's `<body>` (chassis + 4 wheels), geoms in group 1."""
+WHEEL_DAMPING = 0.01  # N m s / rad, wheel hinge joint damping (ours)
+WHEEL_FRICTION = "1.0 0.02 0.001"  # sliding, torsional, rolling friction of wheels and ground (ours)
+WHEEL_CONDIM = 3  # contact dimensionality of the wheels (ours; 3 = sliding friction only)
+# Retune knobs of robot_mjcf (default = today's model; None = attribute omitted, MuJoCo's default applies)
+TUNE_KEYS = ("armature", "kv", "torque", "damping", "friction", "condim", "solref", "solimp", "impratio", "cone",
+             "eulerdamp", "noslip_iterations")
+
+
+def robot_body(pos=(0.0, 0.0, WHEEL_RADIUS), quat=(1.0, 0.0, 0.0, 0.0), free: bool = True,
+               armature: float = WHEEL_ARMATURE, damping: float = WHEEL_DAMPING, friction: str = WHEEL_FRICTION,
+               condim: int = WHEEL_CONDIM, solref: str | None = None, solimp: str | None = None) -> str:
+    """The robot's `<body>` (chassis + 4 wheels), geoms in group 1. The keywords are the wheels' joint and
+    contact constants (defaults: today's model; `solref`/`solimp` None = MuJoCo's defaults 0.02 1 /
+    0.9 0.95 0.001)."""
     L, W, H = CHASSIS_SIZE
+    sol = (f' solref="{solref}"' if solref is not None else "") + (f' solimp="{solimp}"' if solimp is not None else "")
     wheels = []
     for name, sx, sy in (("fl", 1, 1), ("fr", 1, -1), ("rl", -1, 1), ("rr", -1, -1)):
         wheels.append(
             f'<body name="wheel_{name}" pos="{sx * WHEELBASE / 2} {sy * TRACK / 2} 0">'
-            f'<joint name="j_{name}" type="hinge" axis="0 1 0" damping="0.01" armature="{WHEEL_ARMATURE}"/>'
+            f'<joint name="j_{name}" type="hinge" axis="0 1 0" damping="{damping}" armature="{armature}"/>'
             f'<geom type="sphere" size="{WHEEL_RADIUS}" mass="{WHEEL_MASS}" group="1" rgba=".1 .1 .1 1" '
-            f'friction="1.0 0.02 0.001" condim="3" contype="1" conaffinity="0"/></body>')
+            f'friction="{friction}" condim="{condim}"{sol} contype="1" conaffinity="0"/></body>')
     joint = '<freejoint name="root"/>' if free else ""
     return (f'<body name="robot" pos="{pos[0]} {pos[1]} {pos[2]}" quat="{quat[0]} {quat[1]} {quat[2]} {quat[3]}">'
             f'{joint}<geom name="chassis" type="box" size="{L / 2} {W / 2} {H / 2}" pos="0 0 {CHASSIS_Z}" '
@@ -53,14 +66,18 @@ def robot_body(pos=(0.0, 0.0, WHEEL_RADIUS), quat=(1.0, 0.0, 0.0, 0.0), free: bo
             + "".join(wheels) + "</body>")
 
 
-def robot_actuators() -> str:
+def robot_actuators(kv: float = WHEEL_KV, torque: float = WHEEL_TORQUE) -> str:
     return "<actuator>" + "".join(
-        f'<velocity name="v_{n}" joint="j_{n}" kv="{WHEEL_KV}" forcerange="{-WHEEL_TORQUE} {WHEEL_TORQUE}" '
+        f'<velocity name="v_{n}" joint="j_{n}" kv="{kv}" forcerange="{-torque} {torque}" '
         f'forcelimited="true"/>' for n in ("fl", "fr", "rl", "rr")) + "</actuator>"
 
 
 def robot_mjcf(timestep: float = 0.01, iterations: int = SOLVER_ITERATIONS, ls_iterations: int = LS_ITERATIONS,
-               integrator: str = INTEGRATOR) -> str:
+               integrator: str = INTEGRATOR, *, armature: float = WHEEL_ARMATURE, kv: float = WHEEL_KV,
+               torque: float = WHEEL_TORQUE, damping: float = WHEEL_DAMPING, friction: str = WHEEL_FRICTION,
+               condim: int = WHEEL_CONDIM, solref: str | None = None, solimp: str | None = None,
+               impratio: float | None = None, cone: str | None = None, eulerdamp: str | None = None,
+               noslip_iterations: int | None = None) -> str:
     """The wheeled robot alone on a flat plane (the physics model stepped by `mjx.step`), physics `timestep` (s).
 
     Solver: `iterations` Newton iterations (at most; MJX stops early at the tolerance) with `ls_iterations`
@@ -70,17 +87,34 @@ def robot_mjcf(timestep: float = 0.01, iterations: int = SOLVER_ITERATIONS, ls_i
     match the 100-iteration solve to 1e-3 relative (measured on this model). Wheels collide with the ground
     only (contype 1, conaffinity 0: no wheel-wheel pairs to test). With `iterations=1` MJX runs the single
     Newton step without its `while_loop` (no per-iteration loop condition, which costs a device->host sync
-    on a GPU). Raises ValueError for iterations or ls_iterations not ints >= 1 or an unknown integrator."""
+    on a GPU). Raises ValueError for iterations or ls_iterations not ints >= 1 or an unknown integrator.
+
+    Retune knobs (keyword-only, TUNE_KEYS; the defaults give today's model, byte for byte): wheel `armature`
+    (kg m^2), actuator `kv` (N m s/rad) and `torque` limit (N m), joint `damping` (N m s/rad); the contact's
+    `friction` (3 numbers, wheels and ground), wheel `condim`, `solref`/`solimp` (strings, on wheels and ground;
+    None = MuJoCo's defaults, whose timeconst MuJoCo raises to 2 timesteps anyway); options `impratio`,
+    `cone` ("pyramidal"/"elliptic"), `<flag eulerdamp>` ("enable"/"disable"), `noslip_iterations`
+    (None = attribute omitted)."""
     for name, val in (("iterations", iterations), ("ls_iterations", ls_iterations)):
         if isinstance(val, bool) or not isinstance(val, int | np.integer) or val < 1:
             raise ValueError(f"croprow physics: {name} must be an int >= 1, got {val!r}")
     if integrator not in INTEGRATORS:
         raise ValueError(f"croprow physics: integrator must be one of {INTEGRATORS}, got {integrator!r}")
+    if cone not in (None, "pyramidal", "elliptic"):
+        raise ValueError(f"croprow physics: cone must be 'pyramidal' or 'elliptic', got {cone!r}")
+    if eulerdamp not in (None, "enable", "disable"):
+        raise ValueError(f"croprow physics: eulerdamp must be 'enable' or 'disable', got {eulerdamp!r}")
+    opt = "".join(f' {k}="{v}"' for k, v in (("impratio", impratio), ("cone", cone),
+                                             ("noslip_iterations", noslip_iterations)) if v is not None)
+    flag = f'<flag eulerdamp="{eulerdamp}"/>' if eulerdamp is not None else ""
+    sol = (f' solref="{solref}"' if solref is not None else "") + (f' solimp="{solimp}"' if solimp is not None else "")
     return (f'<mujoco model="terrasentia"><option timestep="{timestep}" integrator="{integrator}" '
-            f'iterations="{int(iterations)}" ls_iterations="{int(ls_iterations)}"/>'
-            '<asset><material name="m"/></asset><worldbody>'
-            '<geom name="ground" type="plane" size="0 0 1" friction="1.0 0.02 0.001" group="2"/>'
-            + robot_body() + "</worldbody>" + robot_actuators() + "</mujoco>")
+            f'iterations="{int(iterations)}" ls_iterations="{int(ls_iterations)}"{opt}'
+            + (f'>{flag}</option>' if flag else '/>')
+            + '<asset><material name="m"/></asset><worldbody>'
+            f'<geom name="ground" type="plane" size="0 0 1" friction="{friction}"{sol} group="2"/>'
+            + robot_body(armature=armature, damping=damping, friction=friction, condim=condim, solref=solref,
+                         solimp=solimp) + "</worldbody>" + robot_actuators(kv, torque) + "</mujoco>")
 
 
 def to_mjcf(field: Field, pose: np.ndarray | None = None, stalk_geom: str = "cylinder",

@@ -48,13 +48,15 @@ class RobotState:
 
 @functools.lru_cache(maxsize=32)
 def mj_models(timestep: float = 0.01, iterations: int = M.SOLVER_ITERATIONS, ls_iterations: int = M.LS_ITERATIONS,
-              integrator: str = M.INTEGRATOR):
+              integrator: str = M.INTEGRATOR, tune: tuple = ()):
     """(mujoco.MjModel, mjx.Model) of the wheeled robot on a plane, physics `timestep` (s) and solver caps
-    (`M.robot_mjcf`; ValueError for bad ones). Imports MuJoCo lazily."""
+    (`M.robot_mjcf`; ValueError for bad ones); `tune` = ((key, value), ...) of M.TUNE_KEYS, the retune
+    knobs of `M.robot_mjcf` (empty: today's model). Imports MuJoCo lazily."""
     import mujoco
     from mujoco import mjx
 
-    m = mujoco.MjModel.from_xml_string(M.robot_mjcf(timestep, iterations, ls_iterations, integrator))
+    m = mujoco.MjModel.from_xml_string(M.robot_mjcf(timestep, iterations, ls_iterations, integrator,
+                                                      **dict(tune)))
     with jax.ensure_compile_time_eval():  # concrete arrays even when first called under a trace
         return m, mjx.put_model(m)
 
@@ -95,12 +97,15 @@ def init_state(x, y, yaw, planar: bool, timestep: float = 0.01) -> RobotState:
 
 def step(s: RobotState, v_target: jax.Array, w_target: jax.Array, tau: jax.Array, planar: bool,
          n_sub: int = 10, dt_ctrl: float = 0.1, chi: jax.Array = CHI, iterations: int = M.SOLVER_ITERATIONS,
-         ls_iterations: int = M.LS_ITERATIONS, integrator: str = M.INTEGRATOR) -> RobotState:
+         ls_iterations: int = M.LS_ITERATIONS, integrator: str = M.INTEGRATOR, tune: tuple = (),
+         k_yaw: float = K_YAW) -> RobotState:
     """Advance one control period `dt_ctrl` (s) in `n_sub` substeps under the command (m/s, rad/s).
 
     Static: `planar`, `n_sub`, `dt_ctrl`, and for the wheeled robot MJX's solver caps `iterations` (Newton
     iterations per substep) and `ls_iterations` (line-search steps per iteration) and the `integrator`
-    ("implicitfast" or "Euler"); ValueError for invalid ones (checked for the planar base too)."""
+    ("implicitfast" or "Euler"); ValueError for invalid ones (checked for the planar base too). Retune
+    settings (benchmarks/croprow_physics_variants.py --tune): `tune` (static, see `mj_models`) and the yaw
+    feedback gain `k_yaw` (m/s per rad/s); the defaults are today's model."""
     check_physics(n_sub, iterations, ls_iterations, integrator)
     dt = dt_ctrl / n_sub
     alpha = 1.0 - jnp.exp(-dt / tau)
@@ -122,7 +127,7 @@ def step(s: RobotState, v_target: jax.Array, w_target: jax.Array, tau: jax.Array
 
     from mujoco import mjx
 
-    _, mx = mj_models(round(dt, 6), int(iterations), int(ls_iterations), integrator)
+    _, mx = mj_models(round(dt, 6), int(iterations), int(ls_iterations), integrator, tuple(tune))
     d0 = mjx.make_data(mx).replace(qpos=s.qpos, qvel=s.qvel)
     half_b = 0.5 * chi * M.TRACK
 
@@ -132,7 +137,7 @@ def step(s: RobotState, v_target: jax.Array, w_target: jax.Array, tau: jax.Array
         w = w + alpha * (w_target - w)
         # yaw-rate loop on the gyro (ours: the drive's controller), on top of the ICR feed-forward
         w_meas = d.qvel[5]  # body-frame z angular velocity of the free joint
-        u = w * half_b + K_YAW * (w - w_meas)
+        u = w * half_b + k_yaw * (w - w_meas)
         wl = (v - u) / M.WHEEL_RADIUS
         wr = (v + u) / M.WHEEL_RADIUS
         d = d.replace(ctrl=jnp.stack([wl, wr, wl, wr]).astype(jnp.float32))  # actuators fl, fr, rl, rr
