@@ -137,7 +137,7 @@ class CropRowMJXRay(CropRow):
         return jnp.where((dist >= 0) & (dist < L.RANGE_MAX), dist, L.RANGE_MAX).astype(jnp.float32)
 
 
-def pid_completion(gt: bool, planar: bool, n_fields: int, steps: int, lidar_mode: str = "dense") -> dict:
+def pid_completion(gt: bool, planar: bool, n_fields: int, steps: int, lidar_mode: str = "tiered") -> dict:
     from jaxrl_ag.algos.croprow_pid import PIDGains, gt_pid, lidar_pid
 
     env = CropRow(gt=gt, planar=planar, lidar_mode=lidar_mode)

@@ -58,7 +58,7 @@ croprow-profile() {  # the env step split into physics, LiDAR, reset, contact
 }
 croprow-physics() {  # MJX solver/substep variants, physics alone (accuracy is checked on the CPU)
   step ${PHYSICS_LIMIT:-90} python3 benchmarks/croprow_physics_variants.py --out "$RES/croprow_physics_gpu" \
-    --n-envs 8192 --skip-accuracy --repeats 5 --variants ${PHYSICS_VARIANTS:-10:4:4,10:3:4,10:1:4,5:4:4}
+    --n-envs 8192 --skip-accuracy --repeats 5 --variants ${PHYSICS_VARIANTS:-5:4:4,10:4:4,5:3:4,4:4:4}
 }
 croprow-lidar-test() {  # the LiDAR against MuJoCo's mj_ray on the GPU (TF32 would break it)
   step ${LIDAR_TEST_LIMIT:-90} python3 -m pytest -q -p no:cacheprovider tests/test_croprow.py -k "mj_ray or noise"

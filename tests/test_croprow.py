@@ -219,18 +219,20 @@ def test_commanded_turn_yields_commanded_yaw_rate(wheeled_runs):
         np.testing.assert_allclose(v[i, 10:].mean(), vc, rtol=0.05)
 
 
-def test_planar_base_is_the_lagged_unicycle():
+@pytest.mark.parametrize("n_sub", [5, 10])
+def test_planar_base_is_the_lagged_unicycle(n_sub):
     s = R.init_state(jnp.float32(1.0), jnp.float32(0.2), jnp.float32(0.3), True)
-    step = jax.jit(lambda s: R.step(s, jnp.float32(0.8), jnp.float32(0.4), jnp.float32(0.05), True))
+    step = jax.jit(lambda s: R.step(s, jnp.float32(0.8), jnp.float32(0.4), jnp.float32(0.05), True, n_sub))
     for _ in range(30):
         s = step(s)
-    # float64 reference: the same exact-exponential lag per 10 ms substep, exact arcs
+    # float64 reference: the same exact-exponential lag per substep of 0.1 / n_sub s, exact arcs
     x, y, yaw, vc, wc = 1.0, 0.2, 0.3, 0.0, 0.0
-    a = 1 - math.exp(-0.01 / 0.05)
-    for _ in range(300):
+    dt = 0.1 / n_sub
+    a = 1 - math.exp(-dt / 0.05)
+    for _ in range(30 * n_sub):
         vc += a * (0.8 - vc)
         wc += a * (0.4 - wc)
-        y1 = yaw + wc * 0.01
+        y1 = yaw + wc * dt
         x += vc / wc * (math.sin(y1) - math.sin(yaw))
         y += vc / wc * (math.cos(yaw) - math.cos(y1))
         yaw = y1

@@ -10,7 +10,7 @@ velocity actuators then drive the wheels; slip, pitch, roll and stall come out o
 
 Wheeled: free-joint chassis + 4 sphere wheels on a plane (flat ground; the soil height field is not in the
 physics, see env.py: MJX's hfield collision with per-env fields would need a per-env Model), physics
-timestep 0.01 s x 10 substeps per 0.1 s control step, the Newton solver capped at 4 iterations x 4 line-search
+timestep 0.02 s x 5 substeps per 0.1 s control step, the Newton solver capped at 4 iterations x 4 line-search
 steps (static settings of `step`; benchmarks/croprow_physics_variants.py measures cheaper ones). Planar: the
 lagged command is integrated as a unicycle (x, y, yaw) with the same substeps; no dynamics (fast).
 """
@@ -26,8 +26,13 @@ from flax import struct
 
 from jaxrl_ag.envs.croprow import mjcf as M
 
-K_YAW = 1.0  # m/s per rad/s, yaw-rate feedback gain of the drive controller (ours)
-CHI = 2.5  # skid-steer track expansion factor of our MJCF (calibrated: tests/test_croprow.py turn test)
+# Drive controller and skid-steer factor (ours), tuned for the 0.02 s physics step (5 substeps): the gyro
+# feedback's loop gain is about 2 K_YAW / (CHI * TRACK) per substep, and at K_YAW = 1 it made the wheels chatter
+# in stick-slip at 0.02 s (0.6 rad/s of yaw noise driving straight). K_YAW = 0.5 with CHI = 2.25 (and the
+# wheel armature of mjcf.py) passes every physics test at 5 and at 10 substeps and matches a 20-substep,
+# 100-iteration solve of the same model to 0.005 m/s and 0.02 rad/s (benchmarks/results/croprow_physics_retune_cpu).
+K_YAW = 0.5  # m/s per rad/s, yaw-rate feedback gain of the drive controller
+CHI = 2.25  # skid-steer track expansion factor of our MJCF (calibrated: tests/test_croprow.py turn test)
 
 
 @struct.dataclass
@@ -96,7 +101,7 @@ def init_state(x, y, yaw, planar: bool, timestep: float = 0.01) -> RobotState:
 
 
 def step(s: RobotState, v_target: jax.Array, w_target: jax.Array, tau: jax.Array, planar: bool,
-         n_sub: int = 10, dt_ctrl: float = 0.1, chi: jax.Array = CHI, iterations: int = M.SOLVER_ITERATIONS,
+         n_sub: int = 5, dt_ctrl: float = 0.1, chi: jax.Array = CHI, iterations: int = M.SOLVER_ITERATIONS,
          ls_iterations: int = M.LS_ITERATIONS, integrator: str = M.INTEGRATOR, tune: tuple = (),
          k_yaw: float = K_YAW) -> RobotState:
     """Advance one control period `dt_ctrl` (s) in `n_sub` substeps under the command (m/s, rad/s).
