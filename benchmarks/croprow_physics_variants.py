@@ -44,6 +44,7 @@ import numpy as np
 
 from jaxrl_ag.envs.croprow import mjcf as M
 from jaxrl_ag.envs.croprow import robot as R
+from jaxrl_ag.envs.croprow import telemetry
 from jaxrl_ag.envs.croprow.env import CropRow
 
 # tests/test_croprow.py COMMANDS: (v m/s, w rad/s); 0-1 straight, 2-5 turns
@@ -112,22 +113,7 @@ def rollout(v: tuple[int, int, int, str], actions: np.ndarray, rough: np.ndarray
     """The tests' `wheeled` fixture: (2, 7, B, T) = [flat runs, rough runs] x (v, w, v_cmd, pitch, roll, z, ok)."""
     n_sub, it, ls, integ = v
     env = CropRow(gt=True, planar=False, n_sub=n_sub, solver_iterations=it, ls_iterations=ls)
-
-    def run(params, acts_b, key):
-        def one(acts, k):
-            _, s0 = env.reset(k, params)
-
-            def body(s, x):
-                a, kk = x
-                ts = env.step(kk, s, a, params)
-                rb = ts.state.robot
-                ok = jnp.all(jnp.isfinite(ts.obs)) & jnp.isfinite(ts.reward)
-                return ts.state, (rb.v, rb.w, rb.v_cmd, rb.pitch, rb.roll, rb.z, ok.astype(jnp.float32))
-
-            return jax.lax.scan(body, s0, (acts, jax.random.split(k, acts.shape[0])))[1]
-
-        return jnp.stack(jax.vmap(one)(acts_b, jax.random.split(key, acts_b.shape[0])))
-
+    run = functools.partial(telemetry.rollout, env)
     base = env.default_params
     flat = base.replace(soil_rms_slope_max_deg=0.0, y0_max=0.0, yaw0_max=0.0)
     roughp = base.replace(soil_rms_slope_max_deg=5.0)

@@ -1,5 +1,6 @@
 """Crop-row field, LiDAR (vs MuJoCo's C ray caster), robot physics, env and references."""
 
+import functools
 import math
 
 import chex
@@ -147,6 +148,7 @@ def test_lidar_noise_and_dropout():
 # --- robot physics ------------------------------------------------------------------------------------------
 
 from jaxrl_ag.envs.croprow import robot as R  # noqa: E402
+from jaxrl_ag.envs.croprow import telemetry  # noqa: E402
 from jaxrl_ag.envs.croprow.env import CAUSES, CropRow  # noqa: E402
 
 COMMANDS = np.array([[1.0, 0.0], [0.55, 0.0], [0.5, 0.5], [0.5, -0.9], [1.0, 0.9], [0.3, -0.3]], np.float32)
@@ -156,24 +158,7 @@ COMMANDS = np.array([[1.0, 0.0], [0.55, 0.0], [0.5, 0.5], [0.5, -0.9], [1.0, 0.9
 def wheeled():
     """The MJX wheeled env (GT obs), one compiled batched rollout: run(params, actions (B, T, 2), key)."""
     env = CropRow(gt=True, planar=False)
-
-    @jax.jit
-    def run(params, actions, key):
-        def one(acts, k):
-            _, s0 = env.reset(k, params)
-
-            def body(s, x):
-                a, kk = x
-                ts = env.step(kk, s, a, params)
-                rb = ts.state.robot
-                ok = jnp.all(jnp.isfinite(ts.obs)) & jnp.isfinite(ts.reward)
-                return ts.state, (rb.v, rb.w, rb.v_cmd, rb.pitch, rb.roll, rb.z, ok.astype(jnp.float32))
-
-            return jax.lax.scan(body, s0, (acts, jax.random.split(k, acts.shape[0])))[1]
-
-        return jnp.stack(jax.vmap(one)(actions, jax.random.split(key, actions.shape[0])))
-
-    return env, run
+    return env, jax.jit(functools.partial(telemetry.rollout, env))
 
 
 @pytest.fixture(scope="module")
