@@ -179,25 +179,37 @@ def _beam_tests(off, oz, rot, width: int, n: int, beams) -> tuple[jax.Array, jax
     return kc, jnp.where(inb & ~skip[:, None], ts, jnp.inf)
 
 
-def _scatter_min(n: int, idx: jax.Array, t: jax.Array, int_keys: bool) -> jax.Array:
-    """out[k] = min(+inf, t[j] for idx[j] == k), (n,). `t` > 0 or +inf, so its int32 bit patterns order as
-    the floats do and the min can run as an integer atomic; the result is the same bits either way."""
-    if not int_keys:
-        return jnp.full((n,), jnp.inf, jnp.float32).at[idx].min(t)
-    keys = jax.lax.bitcast_convert_type(t.astype(jnp.float32), jnp.int32)
-    out = jnp.full((n,), 0x7F800000, jnp.int32).at[idx].min(keys)  # 0x7F800000: the bits of +inf
-    return jax.lax.bitcast_convert_type(out, jnp.float32)
+def _scatter_min(n: int, tests: list[tuple[jax.Array, jax.Array]], int_keys: bool,
+                 drop_at: float | None) -> jax.Array:
+    """out[k] = min(+inf, t[j] for idx[j] == k) over every (idx, t) in `tests`, (n,).
+
+    Where `drop_at` is given, only tests with t < `drop_at` are scattered: the others (misses, +inf, and hits
+    the caller clips to the range limit anyway) get the out-of-range index n, which the scatter drops without
+    an atomic. Most tests miss (a stalk spans a few of the beams it is tested against), so this removes most
+    of the atomics. `t` > 0
+    or +inf, so its int32 bit patterns order as the floats do and the min can run as an integer atomic; the
+    result is the same bits either way. One scatter per entry of `tests` (no concatenated copy)."""
+    # 0x7F800000: the bits of +inf
+    out = jnp.full((n,), 0x7F800000 if int_keys else jnp.inf, jnp.int32 if int_keys else jnp.float32)
+    for idx, t in tests:
+        idx, t = idx.reshape(-1), t.reshape(-1).astype(jnp.float32)
+        if drop_at is not None:
+            idx = jnp.where(t < drop_at, idx, n)
+        upd = jax.lax.bitcast_convert_type(t, jnp.int32) if int_keys else t
+        out = out.at[idx].min(upd, mode="drop")
+    return jax.lax.bitcast_convert_type(out, jnp.float32) if int_keys else out
 
 
 def cast(origin: jax.Array, dirs: jax.Array, cand: tuple[jax.Array, ...], rmax: float = RANGE_MAX,
          mode: str = "dense", sparse_width: int = 64, angles: jax.Array | None = None,
          rot: jax.Array | None = None, near: tuple[jax.Array, ...] | None = None,
-         int_keys: bool = True) -> jax.Array:
+         int_keys: bool = True, drop_misses: bool = True) -> jax.Array:
     """Exact ranges (m) of rays from `origin` (3,) along `dirs` (R, 3) (units of |dir|) against candidate
     stalks `cand` = (cx, cy, r, h, valid) and the soil plane z = 0; misses and hits beyond `rmax` give
     `rmax`. Returns (R,) float32. `mode="sparse"` and `"tiered"` need the beam `angles` (R,) and the body
     rotation `rot` (3, 3); `"tiered"` also the `near` candidates (`window(f, x, TIER_NEAR_WINDOW,
-    TIER_NEAR_REACH)`). `int_keys` picks the scatter-min's key type (same result; a speed knob)."""
+    TIER_NEAR_REACH)`). `int_keys` picks the scatter-min's key type and `drop_misses` whether tests that
+    cannot change the result skip the scatter (same result either way; speed knobs, see `_scatter_min`)."""
     if mode not in ("dense", "sparse", "tiered"):
         raise ValueError(f"unknown lidar mode {mode!r}; valid: dense, sparse, tiered")
     if mode == "tiered" and near is None:
@@ -222,8 +234,7 @@ def cast(origin: jax.Array, dirs: jax.Array, cand: tuple[jax.Array, ...], rmax: 
         else:
             tests = [_beam_tests(off, oz, rot, TIER_FAR_WIDTH, n, beams),
                      _beam_tests(_offsets(near, origin, rmax), oz, rot, sparse_width, n, beams)]
-        idx = jnp.concatenate([k.reshape(-1) for k, _ in tests])
-        t = _scatter_min(n, idx, jnp.concatenate([ts.reshape(-1) for _, ts in tests]), int_keys)
+        t = _scatter_min(n, tests, int_keys, rmax if drop_misses else None)
     t = jnp.minimum(t, t_ground)
     return jnp.where(t < rmax, t, rmax).astype(jnp.float32)
 
