@@ -62,9 +62,9 @@ def env_throughput(env, n_envs: int, steps: int, repeats: int = 3, max_resets: i
                 ts = batched.step(jax.random.split(ks, n_envs), s, a, p)
             else:
                 ts = jax.vmap(wrapped.step, in_axes=(0, 0, 0, None))(jax.random.split(ks, n_envs), s, a, p)
-            return ts.state, ts.reward.sum() + ts.obs.sum()  # consume obs: else XLA drops the LiDAR
-        s, r = jax.lax.scan(body, state, jax.random.split(key, steps))
-        return s, r.sum()
+            return ts.state, (ts.reward.sum() + ts.obs.sum(), ts.done.sum())  # consume obs: else XLA drops the LiDAR
+        s, (r, done) = jax.lax.scan(body, state, jax.random.split(key, steps))
+        return s, (r.sum(), done)
 
     t0 = time.perf_counter()
     state = _block(init(jax.random.key(0)))
@@ -72,22 +72,29 @@ def env_throughput(env, n_envs: int, steps: int, repeats: int = 3, max_resets: i
     t0 = time.perf_counter()
     state, _ = _block(run(state, jax.random.key(1)))
     t_first = time.perf_counter() - t0
-    best = float("inf")
+    best, done = float("inf"), []
     for i in range(repeats):
         t0 = time.perf_counter()
-        state, _ = _block(run(state, jax.random.key(2 + i)))
+        state, (_, d) = _block(run(state, jax.random.key(2 + i)))
         best = min(best, time.perf_counter() - t0)
-    return {"n_envs": n_envs, "steps": steps, "run_s": best, "steps_per_s": n_envs * steps / best,
-            "ms_per_step": 1e3 * best / steps, "first_call_s": t_first, "reset_first_call_s": t_reset}
+        done.append(np.asarray(d))
+    done = np.concatenate(done)
+    out = {"n_envs": n_envs, "steps": steps, "run_s": best, "steps_per_s": n_envs * steps / best,
+           "ms_per_step": 1e3 * best / steps, "first_call_s": t_first, "reset_first_call_s": t_reset,
+           "episode_ends_per_step_mean": float(done.mean()), "episode_ends_per_step_max": int(done.max())}
+    if max_resets:  # how often BatchAutoReset had to take its reset-everything path
+        out["steps_over_max_resets"] = int((done > max_resets).sum())
+    return out
 
 
-def lidar_throughput(env, n_envs: int, repeats: int = 5, int_keys: bool = True) -> dict:
-    """LiDAR scans alone (`env.scan` over a batch of reset states): ms per batch and rays/s. `int_keys=False`
-    times the float-keyed scatter-min instead (lidar.cast's knob; same ranges)."""
+def lidar_throughput(env, n_envs: int, repeats: int = 5, **knobs) -> dict:
+    """LiDAR scans alone (`env.scan` over a batch of reset states): ms per batch and rays/s. `knobs` are
+    lidar.cast's speed knobs (`int_keys=False`: the float-keyed scatter-min; `drop_misses=False`: every test
+    scattered); the ranges are the same."""
     p = env.default_params
     _, states = jax.jit(jax.vmap(env.reset, in_axes=(0, None)))(jax.random.split(jax.random.key(0), n_envs), p)
     cast = L.cast
-    L.cast = functools.partial(cast, int_keys=int_keys)  # env.scan passes no int_keys: set it for this trace
+    L.cast = functools.partial(cast, **knobs)  # env.scan passes no knobs: set them for this trace
     try:
         scan = jax.jit(jax.vmap(lambda s: env.scan(s, p))).lower(states).compile()
     finally:
@@ -170,6 +177,14 @@ def pid_completion(gt: bool, planar: bool, n_fields: int, steps: int, lidar_mode
             "wall_s": time.perf_counter() - t0}
 
 
+# LiDAR-alone jobs: lidar.cast's speed knobs (the ranges are the same bits with any of them).
+LIDAR_KNOBS = {"lidar": {}, "lidar_float_keys": {"int_keys": False}, "lidar_all_scatter": {"drop_misses": False}}
+# BatchAutoReset's reset budget per step as a fraction of the batch. Under the benchmark's uniform random
+# actions 3.5% of the envs end an episode per step (mean of steps 100-300, at most 6.4%; 512 planar envs on the
+# CPU, mostly chassis-stalk contacts), so n / 8 keeps to the path that resets only the envs that are done.
+BATCH_RESET_FRACTION = 8
+
+
 def _safe(fn, *a, **kw):
     try:
         return fn(*a, **kw)
@@ -193,14 +208,17 @@ def main(argv=None) -> int:
         steps = 3
         jobs = [("env", False, "sparse", 8), ("env_batch", False, "sparse", 8), ("pid", True, True, 4, 60),
                 ("lidar", "sparse", 8), ("lidar", "tiered", 8), ("lidar_float_keys", "tiered", 8),
+                ("lidar_all_scatter", "tiered", 8),
                 ("env", True, "tiered", 8), ("mjx_ray", True, 4)]
     else:
         # Most wanted first (the issue's goals), so that a session cut short still has them.
         steps = 20
-        jobs = [("lidar", "tiered", 8192), ("lidar", "sparse", 8192), ("lidar_float_keys", "sparse", 8192),
-                ("lidar", "tiered", 32768), ("lidar_float_keys", "tiered", 8192),
-                ("env", False, "tiered", 8192), ("env_batch", False, "tiered", 8192), ("env", True, "tiered", 8192),
-                ("env", False, "tiered", 32768), ("env", False, "tiered", 1024), ("mjx_ray", False, 1024),
+        jobs = [("lidar", "tiered", 8192), ("lidar_all_scatter", "tiered", 8192), ("lidar", "tiered", 32768),
+                ("env_batch", False, "tiered", 8192), ("env", False, "tiered", 8192),
+                ("env_batch", False, "tiered", 32768), ("env", False, "tiered", 32768),
+                ("env_batch", False, "tiered", 1024), ("env", False, "tiered", 1024),
+                ("env_batch", True, "tiered", 8192), ("env", True, "tiered", 8192), ("mjx_ray", False, 1024),
+                ("lidar", "sparse", 8192), ("lidar_float_keys", "sparse", 8192), ("lidar_float_keys", "tiered", 8192),
                 ("env", False, "sparse", 8192), ("env_batch", False, "sparse", 8192), ("lidar", "sparse", 32768),
                 ("lidar", "dense", 32768),
                 ("env", False, "dense", 8192), ("env", True, "sparse", 8192),
@@ -227,15 +245,17 @@ def main(argv=None) -> int:
             planar, mode, n = a
             r = _safe(env_throughput, CropRow(planar=planar, lidar_mode=mode), n, steps)
             res["env"].append({"planar": planar, "lidar_mode": mode, "n_envs": n, **r})
-        elif kind == "env_batch":  # BatchAutoReset, at most n / 64 resets a step (same results)
+        elif kind == "env_batch":  # BatchAutoReset, at most n / BATCH_RESET_FRACTION resets a step (same results)
             planar, mode, n = a
-            r = _safe(env_throughput, CropRow(planar=planar, lidar_mode=mode), n, steps, max_resets=max(1, n // 64))
-            res["env"].append({"planar": planar, "lidar_mode": mode, "n_envs": n, "batch_autoreset": max(1, n // 64),
-                               **r})
-        elif kind in ("lidar", "lidar_float_keys"):
+            k = max(1, n // BATCH_RESET_FRACTION)
+            r = _safe(env_throughput, CropRow(planar=planar, lidar_mode=mode), n, steps, max_resets=k)
+            res["env"].append({"planar": planar, "lidar_mode": mode, "n_envs": n, "batch_autoreset": k, **r})
+        elif kind in LIDAR_KNOBS:
             mode, n = a
-            r = _safe(lidar_throughput, CropRow(planar=True, lidar_mode=mode), n, int_keys=kind == "lidar")
-            res["lidar"].append({"lidar_mode": mode, "scatter_keys": "int32" if kind == "lidar" else "float32", **r})
+            r = _safe(lidar_throughput, CropRow(planar=True, lidar_mode=mode), n, **LIDAR_KNOBS[kind])
+            res["lidar"].append({"lidar_mode": mode,
+                                 "scatter_keys": "float32" if kind == "lidar_float_keys" else "int32",
+                                 "scatter": "every test" if kind == "lidar_all_scatter" else "hits only", **r})
         elif kind == "mjx_ray":
             planar, n = a
             r = _safe(env_throughput, CropRowMJXRay(planar=planar), n, max(2, steps // 4), 2)
@@ -248,19 +268,23 @@ def main(argv=None) -> int:
     res["total_s"] = time.perf_counter() - t_all
     save()
     lines = [f"# croprow benchmark on {res['device']} (jax {res['jax']})", "",
-             "| robot | lidar | autoreset | envs | env steps/s | ms/step | first call (compile+run) s |",
-             "|---|---|---|---|---|---|---|"]
+             "| robot | lidar | autoreset | envs | env steps/s | ms/step | first call (compile+run) s | "
+             "episode ends per step (mean, max) |",
+             "|---|---|---|---|---|---|---|---|"]
     for e in res["env"]:
         ar = f"batch ({e['batch_autoreset']})" if "batch_autoreset" in e else "per env"
         if "error" in e:
             lines.append(f"| {'planar' if e['planar'] else 'wheeled'} | {e['lidar_mode']} | {ar} | {e['n_envs']} | "
-                         f"{e['error'][:60]} | | |")
+                         f"{e['error'][:60]} | | | |")
         else:
             lines.append(f"| {'planar' if e['planar'] else 'wheeled'} | {e['lidar_mode']} | {ar} | {e['n_envs']} | "
-                         f"{e['steps_per_s']:.3g} | {e['ms_per_step']:.3g} | {e['first_call_s']:.1f} |")
-    lines += ["", "| LiDAR alone | scatter keys | envs | ms per batch of scans | rays/s |", "|---|---|---|---|---|"]
+                         f"{e['steps_per_s']:.3g} | {e['ms_per_step']:.3g} | {e['first_call_s']:.1f} | "
+                         f"{e['episode_ends_per_step_mean']:.0f}, {e['episode_ends_per_step_max']} |")
+    lines += ["", "| LiDAR alone | scatter keys | scatter | envs | ms per batch of scans | rays/s |",
+              "|---|---|---|---|---|---|"]
     for e in res["lidar"]:
-        lines.append(f"| {e['lidar_mode']} | {e.get('scatter_keys', '')} | {e.get('n_envs', '')} | "
+        lines.append(f"| {e['lidar_mode']} | {e.get('scatter_keys', '')} | {e.get('scatter', '')} | "
+                     f"{e.get('n_envs', '')} | "
                      f"{e.get('scan_ms', float('nan')):.3g} | "
                      f"{e.get('rays_per_s', float('nan')):.3g} |")
     lines += ["", "| env with mjx.ray LiDAR (capsules) | envs | env steps/s | ms/step |", "|---|---|---|---|"]
