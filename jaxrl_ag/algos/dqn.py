@@ -26,7 +26,7 @@ import optax
 from flax import struct
 
 from jaxrl_ag.algos.common import config as C
-from jaxrl_ag.algos.common import replay
+from jaxrl_ag.algos.common import optim, replay
 from jaxrl_ag.algos.common.loop import Loop, episode_metrics, make_finish, make_train_fn
 from jaxrl_ag.algos.common.networks import QNetwork
 from jaxrl_ag.core.wrappers import AutoReset, EpisodeStats
@@ -150,7 +150,7 @@ def make_loop(cfg: Config) -> tuple[Loop, Any]:
     num_actions = env.action_space(env_params).n
     obs_shape = env.observation_space(env_params).shape
     net = make_network(cfg, num_actions)
-    tx = optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm), optax.scale_by_adam())
+    tx = optim.clipped_adam(cfg.max_grad_norm)
     start_iter = -(-cfg.learning_starts // cfg.num_envs)  # first iteration with updates
     total_updates = max(1, (cfg.num_iters - start_iter) * cfg.updates_per_iter)
     n = cfg.num_envs
@@ -171,11 +171,15 @@ def make_loop(cfg: Config) -> tuple[Loop, Any]:
                           jnp.zeros((), jnp.int32), hp)
 
     def loss_fn(params, target_params, batch, gamma):
-        q = net.apply(params, batch["obs"])
+        if cfg.double:  # the online net on s and s' in one pass (half the kernels); no gradient through s'
+            q_both = net.apply(params, jnp.concatenate([batch["obs"], batch["next_obs"]]))
+            q, q_next_online = q_both[: cfg.batch_size], jax.lax.stop_gradient(q_both[cfg.batch_size:])
+        else:
+            q = net.apply(params, batch["obs"])
         q_sa = jnp.take_along_axis(q, batch["action"][:, None], axis=-1)[:, 0]
         q_next_target = net.apply(target_params, batch["next_obs"])
         if cfg.double:
-            a_next = jnp.argmax(net.apply(params, batch["next_obs"]), axis=-1)
+            a_next = jnp.argmax(q_next_online, axis=-1)
             q_next = jnp.take_along_axis(q_next_target, a_next[:, None], axis=-1)[:, 0]
         else:
             q_next = q_next_target.max(axis=-1)
@@ -191,8 +195,7 @@ def make_loop(cfg: Config) -> tuple[Loop, Any]:
         )
         frac = state.updates / total_updates
         lr = state.hp.learning_rate * (1.0 - frac if cfg.lr_anneal else 1.0)
-        steps, opt_state = tx.update(grads, state.opt_state, state.params)
-        params = optax.apply_updates(state.params, jax.tree.map(lambda g: -lr * g, steps))
+        params, opt_state = optim.step(tx, state.params, grads, state.opt_state, lr)
         updates = state.updates + 1
         tau = jnp.where(updates % cfg.target_period == 0, state.hp.tau, 0.0)
         target = optax.incremental_update(params, state.target_params, tau)

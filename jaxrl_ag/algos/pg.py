@@ -22,10 +22,10 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
-import optax
 from flax import struct
 
 from jaxrl_ag.algos.common import config as C
+from jaxrl_ag.algos.common import optim
 from jaxrl_ag.algos.common.loop import Loop, episode_metrics, make_finish, make_train_fn
 from jaxrl_ag.algos.common.networks import (
     CategoricalActor,
@@ -238,7 +238,7 @@ def make_loop(cfg: _Common) -> tuple[Loop, Any]:
     env = EpisodeStats(AutoReset(base_env))
     policy = _Policy(cfg, env.action_space(env_params))
     obs_shape = env.observation_space(env_params).shape
-    tx = optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm), optax.scale_by_adam(eps=1e-5))
+    tx = optim.clipped_adam(cfg.max_grad_norm, eps=1e-5)
     n, T = cfg.num_envs, cfg.num_steps
     total_grad_steps = cfg.num_updates * (1 if reinforce else cfg.update_epochs * cfg.num_minibatches)
 
@@ -279,8 +279,7 @@ def make_loop(cfg: _Common) -> tuple[Loop, Any]:
     def apply_grads(state: TrainState, grads):
         frac = state.updates / total_grad_steps
         lr = state.hp.learning_rate * (1.0 - frac if cfg.lr_anneal else 1.0)
-        steps, opt_state = tx.update(grads, state.opt_state, state.params)
-        params = optax.apply_updates(state.params, jax.tree.map(lambda g: -lr * g, steps))
+        params, opt_state = optim.step(tx, state.params, grads, state.opt_state, lr)
         return state.replace(params=params, opt_state=opt_state, updates=state.updates + 1)
 
     def normalize(adv, mask=None):
