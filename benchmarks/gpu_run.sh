@@ -43,8 +43,13 @@ cartpole-training-compile() {  # PPO under each candidate compile-option set, th
   step ${COMPILE_LIMIT:-130} python3 benchmarks/training.py --algos ppo --peers none --isolate --out "$RES" \
     --xla ${XLA_SWEEP:-library,autotune-off,none} --tag "$TAG-compile" --overwrite
   step ${PEER_LIMIT:-110} python3 benchmarks/training.py --algos ${PEER_ALGOS:-ppo,dqn} --isolate --out "$RES" \
-    --xla ${XLA_BEST:-library} --tag "$TAG-vs-rejax" --overwrite
+    --variants ${VS_VARIANTS:-default} --xla ${XLA_BEST:-library} --tag "$TAG-vs-rejax" --overwrite
 }
+cartpole-training-threefry() {  # ours with threefry as one CUDA kernel (jax_threefry_gpu_kernel_lowering)
+  step ${THREEFRY_LIMIT:-90} python3 benchmarks/training.py --algos ${THREEFRY_ALGOS:-ppo,dqn} --peers none --isolate \
+    --threefry-kernel --out "$RES" --tag "$TAG-threefry-kernel" --overwrite
+}
+training-hlo() { step 90 python3 benchmarks/training_hlo.py --algos ppo,dqn --dump "$RES/hlo"; }
 cartpole-table() { step 150 python3 benchmarks/cartpole_table.py --out "$RES" --tag "$TAG" --overwrite; }
 aircraft() { step 90 python3 benchmarks/aircraft_capacity.py --out "$RES"; }
 greenhouse() {

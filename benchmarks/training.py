@@ -30,10 +30,12 @@ import time
 
 import jax
 import numpy as np
+import optax
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
 from jaxrl_ag.algos import dqn, get, pg  # noqa: E402
+from jaxrl_ag.algos.common import optim  # noqa: E402
 from jaxrl_ag.algos.common.evaluate import evaluate  # noqa: E402
 from jaxrl_ag.algos.common.loop import COMPILER_OPTIONS  # noqa: E402
 from jaxrl_ag.core.registry import make  # noqa: E402
@@ -47,6 +49,10 @@ DEFAULTS = {
     "pg": ("pg", pg.ReinforceConfig()),
 }
 SWEEP = {
+    "dqn-unflat": ("dqn", dqn.Config()),  # the optimiser chain per parameter leaf (see UNFLAT)
+    "ppo-unflat": ("ppo", pg.PPOConfig()),
+    "ppo-384k": ("ppo", pg.PPOConfig(total_steps=384_000)),
+    "ppo-64x32-384k": ("ppo", pg.PPOConfig(num_envs=64, num_steps=32, total_steps=384_000, learning_rate=5e-3)),
     "dqn-rejax-lr": ("dqn", dqn.Config(lr_anneal=False, learning_rate=1e-3)),  # rejax's config exactly
     "ppo-64x32": ("ppo", pg.PPOConfig(num_envs=64, num_steps=32)),
     "ppo-256k": ("ppo", pg.PPOConfig(total_steps=256_000)),
@@ -61,6 +67,11 @@ XLA_CHOICES = {
     "autotune-off": {"xla_gpu_autotune_level": 0},  # the library's options before the fourth session
     "llvm-o0": {**COMPILER_OPTIONS, "xla_backend_optimization_level": 0},
     "no-cmdbuf": {**COMPILER_OPTIONS, "xla_gpu_enable_command_buffer": ""},  # no CUDA-graph capture
+    "par16": {**COMPILER_OPTIONS, "xla_gpu_force_compilation_parallelism": 16},  # LLVM/ptxas on 16 threads
+    "cheap-llvm": {**COMPILER_OPTIONS, "xla_llvm_disable_expensive_passes": True},
+    "ptxas-o0": {**COMPILER_OPTIONS, "xla_gpu_disable_gpuasm_optimizations": True},  # ptxas without -O3
+    "cheap-all": {**COMPILER_OPTIONS, "xla_gpu_force_compilation_parallelism": 16,
+                  "xla_llvm_disable_expensive_passes": True, "xla_gpu_disable_gpuasm_optimizations": True},
 }
 
 
@@ -78,11 +89,22 @@ def compile_and_run(train, keys, xla: str):
     return out, trace_s, compile_s, time.perf_counter() - t
 
 
+def _per_leaf_adam(max_grad_norm: float, eps: float = 1e-8):
+    """The library's optimiser before `optim.clipped_adam` flattened it: the same chain on every leaf."""
+    return optax.chain(optax.clip_by_global_norm(max_grad_norm), optax.scale_by_adam(eps=eps))
+
+
 def run_ours(name: str, algo: str, cfg, seeds: int, eval_episodes: int, xla: str = "library") -> dict:
     spec = get(algo)
     make_train, make_act = spec.make_train, spec.make_act
     keys = jax.random.split(jax.random.key(0), seeds)
-    result, lower_s, compile_s, run_s = compile_and_run(make_train(cfg), keys, xla)
+    flat = optim.clipped_adam
+    if name.endswith("-unflat"):  # variants that measure what the flat optimiser buys
+        optim.clipped_adam = _per_leaf_adam
+    try:
+        result, lower_s, compile_s, run_s = compile_and_run(make_train(cfg), keys, xla)
+    finally:
+        optim.clipped_adam = flat
     final = np.asarray(result.eval.returns).mean(axis=1)
 
     env, env_params = make(cfg.env, **cfg.env_params)
@@ -159,7 +181,9 @@ def _run_one(name: str, args) -> int:
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--algos", default="dqn,ppo,pg")
-    p.add_argument("--variants", choices=["default", "sweep"], default="default")
+    p.add_argument("--variants", default="default",
+                   help="'default' (the library's configs of --algos), 'sweep' (those and every SWEEP entry of "
+                        f"--algos), or a comma list of names from {', '.join({**DEFAULTS, **SWEEP})}")
     p.add_argument("--seeds", type=int, default=16)
     p.add_argument("--eval-episodes", type=int, default=1000)
     p.add_argument("--peers", default="rejax", help="'rejax' or 'none'")
@@ -174,8 +198,13 @@ def main(argv=None) -> int:
                         "none = XLA's defaults")
     p.add_argument("--peer-xla", choices=sorted(XLA_CHOICES), default="none",
                    help="compile options for rejax: none (as its users run it) or the library's")
+    p.add_argument("--threefry-kernel", action="store_true",
+                   help="set jax_threefry_gpu_kernel_lowering (threefry as one CUDA kernel, not inlined into "
+                        "XLA fusions: less to compile, maybe slower to run); ours and rejax alike")
     p.add_argument("--only", default=None, help=argparse.SUPPRESS)  # one configuration, one JSON line
     args = p.parse_args(argv)
+    if args.threefry_kernel:
+        jax.config.update("jax_threefry_gpu_kernel_lowering", True)
     if args.only:
         return _run_one(args.only, args)
     xlas = [x for x in args.xla.split(",") if x]
@@ -191,6 +220,12 @@ def main(argv=None) -> int:
     runs = {k: v for k, v in DEFAULTS.items() if v[0] in algos}
     if args.variants == "sweep":
         runs.update({k: v for k, v in SWEEP.items() if v[0] in algos})
+    elif args.variants != "default":
+        known = {**DEFAULTS, **SWEEP}
+        picked = [v for v in args.variants.split(",") if v]
+        if bad := [v for v in picked if v not in known]:
+            p.error(f"unknown --variants {bad}; valid: default, sweep, {', '.join(known)}")
+        runs = {k: known[k] for k in picked}
     names = [(n, x) for n in runs for x in xlas]
     names += [(f"rejax-{a}", args.peer_xla) for a in ("ppo", "dqn") if a in algos] if args.peers == "rejax" else []
     rows = []
@@ -201,11 +236,13 @@ def main(argv=None) -> int:
         if args.isolate:
             cmd = [sys.executable, __file__, "--only", name, "--seeds", str(args.seeds),
                    "--eval-episodes", str(args.eval_episodes), "--xla", xla, "--peer-xla", args.peer_xla]
+            cmd += ["--threefry-kernel"] if args.threefry_kernel else []
             proc = subprocess.run(cmd, capture_output=True, text=True)
             lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("{")]
             row = json.loads(lines[-1]) if lines else {"variant": name, "xla": xla, "error": proc.stderr[-500:]}
         else:
             row = _measure(name, argparse.Namespace(**{**vars(args), "xla": xla}), runs)
+        row["threefry_kernel"] = args.threefry_kernel
         rows.append(row)
         print(json.dumps({k: v for k, v in row.items() if k != "config"}), flush=True)
     os.makedirs(args.out, exist_ok=True)
