@@ -49,12 +49,11 @@ DEFAULTS = {
     "pg": ("pg", pg.ReinforceConfig()),
 }
 SWEEP = {
-    "dqn-unflat": ("dqn", dqn.Config()),  # the optimiser chain per parameter leaf (see UNFLAT)
+    "dqn-unflat": ("dqn", dqn.Config()),  # the optimiser chain per parameter leaf (_per_leaf_adam)
     "ppo-unflat": ("ppo", pg.PPOConfig()),
-    "ppo-384k": ("ppo", pg.PPOConfig(total_steps=384_000)),
-    "ppo-64x32-384k": ("ppo", pg.PPOConfig(num_envs=64, num_steps=32, total_steps=384_000, learning_rate=5e-3)),
+    # the PPO defaults before the fifth session
+    "ppo-32x64-512k": ("ppo", pg.PPOConfig(num_envs=32, num_steps=64, total_steps=512_000, learning_rate=3e-3)),
     "dqn-rejax-lr": ("dqn", dqn.Config(lr_anneal=False, learning_rate=1e-3)),  # rejax's config exactly
-    "ppo-64x32": ("ppo", pg.PPOConfig(num_envs=64, num_steps=32)),
     "ppo-256k": ("ppo", pg.PPOConfig(total_steps=256_000)),
 }
 

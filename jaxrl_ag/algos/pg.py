@@ -96,14 +96,16 @@ class ReinforceConfig(_Common):
 @dataclass(frozen=True)
 class PPOConfig(_Common):
     """PPO. Defaults from PureJaxRL's CartPole config (`purejaxrl/ppo.py`: 4 epochs x 4 minibatches, clip
-    0.2, GAE 0.95, entropy 0.01, grad norm 0.5, annealed lr) with 32 envs x 64-step rollouts and a larger
-    lr (wall-clock follows sequential steps, not env steps; 16/16 seeds at 500 on an H100 in 512k steps,
-    benchmarks/results/training_*.json)."""
+    0.2, GAE 0.95, entropy 0.01, grad norm 0.5, annealed lr) with 64 envs x 32-step rollouts, 384k env steps
+    and a larger lr. Wall-clock follows the sequential steps (187 rollouts of 32 steps, 2992 gradient steps),
+    not the env steps. 16 seeds on the 2-core CPU: all 16 >= 475 (mean 499.9), where the earlier 32 x 64 at
+    512k and lr 3e-3 also gave 16/16 (an H100 and this CPU) in 1.6x the run time; 256k steps gave 15/16 at
+    best."""
 
-    num_envs: int = 32
-    num_steps: int = 64
-    total_steps: int = 512_000
-    learning_rate: float = 3e-3
+    num_envs: int = 64
+    num_steps: int = 32
+    total_steps: int = 384_000
+    learning_rate: float = 5e-3
     update_epochs: int = 4
     num_minibatches: int = 4
     gae_lambda: float = 0.95
