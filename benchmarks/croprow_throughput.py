@@ -89,8 +89,8 @@ def env_throughput(env, n_envs: int, steps: int, repeats: int = 3, max_resets: i
 
 def lidar_throughput(env, n_envs: int, repeats: int = 5, **knobs) -> dict:
     """LiDAR scans alone (`env.scan` over a batch of reset states): ms per batch and rays/s. `knobs` are
-    lidar.cast's speed knobs (`int_keys=False`: the float-keyed scatter-min; `drop_misses=False`: every test
-    scattered); the ranges are the same."""
+    lidar.cast's speed knobs (`int_keys=False`: the float-keyed scatter-min; `drop_misses=True`: only the
+    tests under 6 m scattered); the ranges are the same."""
     p = env.default_params
     _, states = jax.jit(jax.vmap(env.reset, in_axes=(0, None)))(jax.random.split(jax.random.key(0), n_envs), p)
     cast = L.cast
@@ -178,7 +178,7 @@ def pid_completion(gt: bool, planar: bool, n_fields: int, steps: int, lidar_mode
 
 
 # LiDAR-alone jobs: lidar.cast's speed knobs (the ranges are the same bits with any of them).
-LIDAR_KNOBS = {"lidar": {}, "lidar_float_keys": {"int_keys": False}, "lidar_all_scatter": {"drop_misses": False}}
+LIDAR_KNOBS = {"lidar": {}, "lidar_float_keys": {"int_keys": False}, "lidar_drop_misses": {"drop_misses": True}}
 # BatchAutoReset's reset budget per step as a fraction of the batch. Under the benchmark's uniform random
 # actions 3.5% of the envs end an episode per step (mean of steps 100-300, at most 6.4%; 512 planar envs on the
 # CPU, mostly chassis-stalk contacts), so n / 8 keeps to the path that resets only the envs that are done.
@@ -200,6 +200,8 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path, default=Path(__file__).resolve().parent / "results")
     ap.add_argument("--tag", default=None)
     ap.add_argument("--pid", action="store_true", help="also the PID references' completion over 100 fields")
+    ap.add_argument("--jobs", default=None,
+                    help="only these jobs, a comma list of KIND:ENVS (e.g. env_batch:8192,lidar:32768; wheeled)")
     args = ap.parse_args(argv)
     dev = jax.devices()[0]
     tag = args.tag or re.sub(r"[^A-Za-z0-9]+", "_", getattr(dev, "device_kind", dev.platform)).strip("_")
@@ -208,12 +210,12 @@ def main(argv=None) -> int:
         steps = 3
         jobs = [("env", False, "sparse", 8), ("env_batch", False, "sparse", 8), ("pid", True, True, 4, 60),
                 ("lidar", "sparse", 8), ("lidar", "tiered", 8), ("lidar_float_keys", "tiered", 8),
-                ("lidar_all_scatter", "tiered", 8),
+                ("lidar_drop_misses", "tiered", 8),
                 ("env", True, "tiered", 8), ("mjx_ray", True, 4)]
     else:
         # Most wanted first (the issue's goals), so that a session cut short still has them.
         steps = 20
-        jobs = [("lidar", "tiered", 8192), ("lidar_all_scatter", "tiered", 8192), ("lidar", "tiered", 32768),
+        jobs = [("lidar", "tiered", 8192), ("lidar_drop_misses", "tiered", 8192), ("lidar", "tiered", 32768),
                 ("env_batch", False, "tiered", 8192), ("env", False, "tiered", 8192),
                 ("env_batch", False, "tiered", 32768), ("env", False, "tiered", 32768),
                 ("env_batch", False, "tiered", 1024), ("env", False, "tiered", 1024),
@@ -229,6 +231,9 @@ def main(argv=None) -> int:
         if args.pid:  # the PID references (no LiDAR in croprow-gt: these run as well on a CPU)
             jobs[1:1] = [("pid", True, False, 100, 3000), ("pid", False, False, 100, 3000),
                          ("pid", True, True, 100, 3000), ("pid", False, True, 100, 3000)]
+    if args.jobs:
+        wanted = {tuple(j.split(":")) for j in args.jobs.split(",") if j}
+        jobs = [j for j in jobs if (j[0], str(j[-1])) in wanted and not (j[0].startswith("env") and j[1])]
     args.out.mkdir(parents=True, exist_ok=True)
     res = {"device": str(dev.device_kind if hasattr(dev, "device_kind") else dev), "jax": jax.__version__,
            "env": [], "lidar": [], "mjx_ray_env": [], "pid": []}
@@ -255,7 +260,7 @@ def main(argv=None) -> int:
             r = _safe(lidar_throughput, CropRow(planar=True, lidar_mode=mode), n, **LIDAR_KNOBS[kind])
             res["lidar"].append({"lidar_mode": mode,
                                  "scatter_keys": "float32" if kind == "lidar_float_keys" else "int32",
-                                 "scatter": "every test" if kind == "lidar_all_scatter" else "hits only", **r})
+                                 "scatter": "hits only" if kind == "lidar_drop_misses" else "every test", **r})
         elif kind == "mjx_ray":
             planar, n = a
             r = _safe(env_throughput, CropRowMJXRay(planar=planar), n, max(2, steps // 4), 2)

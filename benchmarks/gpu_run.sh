@@ -56,7 +56,7 @@ greenhouse() {
   step ${GH_LIMIT:-200} python3 benchmarks/greenhouse_throughput.py --sizes ${GH_SIZES:-1024 16384 100000 131072} \
     --substeps ${GH_SUBSTEPS:-12} --repeats ${GH_REPEATS:-2} --hlo-stats --out "$RES"
 }
-croprow() { step ${CROPROW_LIMIT:-200} python3 benchmarks/croprow_throughput.py --out "$RES"; }
+croprow() { step ${CROPROW_LIMIT:-200} python3 benchmarks/croprow_throughput.py --out "$RES" ${CROPROW_JOBS:+--jobs $CROPROW_JOBS}; }
 croprow-profile() {  # the env step split into physics, LiDAR, reset, contact
   step 80 python3 benchmarks/croprow_profile.py --n-envs 8192 --lidar ${CROPROW_LIDAR:-tiered} \
     --json "$RES/croprow_profile_8192.json"

@@ -71,7 +71,7 @@ def scan_fn():
                 L.cast(o, dirs, cand, mode="sparse", angles=ang, rot=rot),
                 L.cast(o, dirs, cand, mode="sparse", angles=ang, rot=rot, int_keys=False),
                 L.cast(o, dirs, cand, mode="tiered", angles=ang, rot=rot, near=near),
-                L.cast(o, dirs, cand, mode="tiered", angles=ang, rot=rot, near=near, drop_misses=False))
+                L.cast(o, dirs, cand, mode="tiered", angles=ang, rot=rot, near=near, drop_misses=True))
 
     return jax.jit(jax.vmap(one, in_axes=(None, 0)))
 
@@ -99,10 +99,10 @@ def test_lidar_matches_mujoco_mj_ray_1000_poses(scan_fn):
         mujoco.mj_forward(m, d)
         poses = _poses(rng, f, 200)
         xs, ys = np.asarray(f.x)[np.asarray(f.valid)], np.asarray(f.y)[np.asarray(f.valid)]
-        origins, dirs, dense, sparse, sparse_float, tiered, tiered_all = (np.asarray(a) for a in
-                                                                           scan_fn(f, jnp.asarray(poses)))
+        origins, dirs, dense, sparse, sparse_float, tiered, tiered_drop = (np.asarray(a) for a in
+                                                                            scan_fn(f, jnp.asarray(poses)))
         np.testing.assert_array_equal(sparse, sparse_float)  # the int32-keyed scatter-min is the float min
-        np.testing.assert_array_equal(tiered, tiered_all)  # skipping the scatter of misses changes nothing
+        np.testing.assert_array_equal(tiered, tiered_drop)  # skipping the scatter of misses changes nothing
         gid = np.zeros(L.N_BEAMS, np.int32)
         dist = np.zeros(L.N_BEAMS)
         rs = np.asarray(f.r)[np.asarray(f.valid)]

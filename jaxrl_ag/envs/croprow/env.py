@@ -138,7 +138,7 @@ class CropRow(Env[CropRowState, CropRowParams]):
     """
 
     def __init__(self, gt: bool = False, planar: bool = False, row_length: float = 120.0, window: int = 112,
-                 lidar_mode: str = "tiered", n_sub: int = 5, solver_iterations: int = M.SOLVER_ITERATIONS,
+                 lidar_mode: str = "tiered", n_sub: int = 4, solver_iterations: int = M.SOLVER_ITERATIONS,
                  ls_iterations: int = M.LS_ITERATIONS):
         if lidar_mode not in ("dense", "sparse", "tiered"):
             raise ValueError(f"lidar_mode must be 'dense', 'sparse' or 'tiered', got {lidar_mode!r}")

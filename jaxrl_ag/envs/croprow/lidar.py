@@ -186,7 +186,8 @@ def _scatter_min(n: int, tests: list[tuple[jax.Array, jax.Array]], int_keys: boo
     Where `drop_at` is given, only tests with t < `drop_at` are scattered: the others (misses, +inf, and hits
     the caller clips to the range limit anyway) get the out-of-range index n, which the scatter drops without
     an atomic. Most tests miss (a stalk spans a few of the beams it is tested against), so this removes most
-    of the atomics. `t` > 0
+    of the atomics, but it was no faster: on one H200, 8192 tiered scans took 3.42 ms with the misses dropped
+    and 3.20 ms without (the atomics are not what bounds the kernel), so `cast` does not drop by default. `t` > 0
     or +inf, so its int32 bit patterns order as the floats do and the min can run as an integer atomic; the
     result is the same bits either way. One scatter per entry of `tests` (no concatenated copy)."""
     # 0x7F800000: the bits of +inf
@@ -203,7 +204,7 @@ def _scatter_min(n: int, tests: list[tuple[jax.Array, jax.Array]], int_keys: boo
 def cast(origin: jax.Array, dirs: jax.Array, cand: tuple[jax.Array, ...], rmax: float = RANGE_MAX,
          mode: str = "dense", sparse_width: int = 64, angles: jax.Array | None = None,
          rot: jax.Array | None = None, near: tuple[jax.Array, ...] | None = None,
-         int_keys: bool = True, drop_misses: bool = True) -> jax.Array:
+         int_keys: bool = True, drop_misses: bool = False) -> jax.Array:
     """Exact ranges (m) of rays from `origin` (3,) along `dirs` (R, 3) (units of |dir|) against candidate
     stalks `cand` = (cx, cy, r, h, valid) and the soil plane z = 0; misses and hits beyond `rmax` give
     `rmax`. Returns (R,) float32. `mode="sparse"` and `"tiered"` need the beam `angles` (R,) and the body

@@ -28,7 +28,7 @@ LIDAR_MOUNT = (0.22, 0.0, 0.25 - WHEEL_RADIUS)  # m, in the body frame (0.25 m a
 WHEEL_ARMATURE = 0.06  # kg m^2, motor+gearbox inertia at the wheel (ours; steadies turns at the 0.02 s step)
 WHEEL_KV = 4.0  # N m s / rad, velocity-actuator gain (ours)
 WHEEL_TORQUE = 6.0  # N m, actuator force range (ours)
-SOLVER_ITERATIONS = 4  # Newton iterations per physics step (MuJoCo's default is 100; see robot_mjcf)
+SOLVER_ITERATIONS = 3  # Newton iterations per physics step (MuJoCo's default is 100; see robot_mjcf)
 LS_ITERATIONS = 4  # line-search steps per Newton iteration (MuJoCo's default is 50)
 INTEGRATOR = "implicitfast"  # MuJoCo integrator: actuator kv and joint damping implicit (MuJoCo docs, "Numerical
 # integration"); "Euler" treats only joint damping implicitly

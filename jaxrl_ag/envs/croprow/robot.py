@@ -10,8 +10,10 @@ velocity actuators then drive the wheels; slip, pitch, roll and stall come out o
 
 Wheeled: free-joint chassis + 4 sphere wheels on a plane (flat ground; the soil height field is not in the
 physics, see env.py: MJX's hfield collision with per-env fields would need a per-env Model), physics
-timestep 0.02 s x 5 substeps per 0.1 s control step, the Newton solver capped at 4 iterations x 4 line-search
-steps (static settings of `step`; benchmarks/croprow_physics_variants.py measures cheaper ones). Planar: the
+timestep 0.025 s x 4 substeps per 0.1 s control step, the Newton solver capped at 3 iterations x 4 line-search
+steps (static settings of `step`; benchmarks/croprow_physics_variants.py measures the alternatives: on one H200,
+8192 envs, 5.2 ms a control step, against 7.3 ms at 5 x 4 x 4 and 4.2 ms at 4 x 2 x 4, which fails the
+physics tests). Planar: the
 lagged command is integrated as a unicycle (x, y, yaw) with the same substeps; no dynamics (fast).
 """
 
@@ -101,7 +103,7 @@ def init_state(x, y, yaw, planar: bool, timestep: float = 0.01) -> RobotState:
 
 
 def step(s: RobotState, v_target: jax.Array, w_target: jax.Array, tau: jax.Array, planar: bool,
-         n_sub: int = 5, dt_ctrl: float = 0.1, chi: jax.Array = CHI, iterations: int = M.SOLVER_ITERATIONS,
+         n_sub: int = 4, dt_ctrl: float = 0.1, chi: jax.Array = CHI, iterations: int = M.SOLVER_ITERATIONS,
          ls_iterations: int = M.LS_ITERATIONS, integrator: str = M.INTEGRATOR, tune: tuple = (),
          k_yaw: float = K_YAW) -> RobotState:
     """Advance one control period `dt_ctrl` (s) in `n_sub` substeps under the command (m/s, rad/s).
