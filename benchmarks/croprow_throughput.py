@@ -201,7 +201,8 @@ def main(argv=None) -> int:
     ap.add_argument("--tag", default=None)
     ap.add_argument("--pid", action="store_true", help="also the PID references' completion over 100 fields")
     ap.add_argument("--jobs", default=None,
-                    help="only these jobs, a comma list of KIND:ENVS (e.g. env_batch:8192,lidar:32768; wheeled)")
+                    help="only these jobs, a comma list of KIND:ENVS (e.g. env_batch:8192,lidar:32768), of the "
+                         "wheeled robot and the tiered LiDAR")
     args = ap.parse_args(argv)
     dev = jax.devices()[0]
     tag = args.tag or re.sub(r"[^A-Za-z0-9]+", "_", getattr(dev, "device_kind", dev.platform)).strip("_")
@@ -233,7 +234,11 @@ def main(argv=None) -> int:
                          ("pid", True, True, 100, 3000), ("pid", False, True, 100, 3000)]
     if args.jobs:
         wanted = {tuple(j.split(":")) for j in args.jobs.split(",") if j}
-        jobs = [j for j in jobs if (j[0], str(j[-1])) in wanted and not (j[0].startswith("env") and j[1])]
+        def picked(j):
+            if j[0].startswith("env"):
+                return not j[1] and j[2] == "tiered"  # (kind, planar, mode, n)
+            return j[0] == "mjx_ray" and not j[1] or j[0].startswith("lidar") and j[1] == "tiered"
+        jobs = [j for j in jobs if (j[0], str(j[-1])) in wanted and picked(j)]
     args.out.mkdir(parents=True, exist_ok=True)
     res = {"device": str(dev.device_kind if hasattr(dev, "device_kind") else dev), "jax": jax.__version__,
            "env": [], "lidar": [], "mjx_ray_env": [], "pid": []}
@@ -264,7 +269,7 @@ def main(argv=None) -> int:
         elif kind == "mjx_ray":
             planar, n = a
             r = _safe(env_throughput, CropRowMJXRay(planar=planar), n, max(2, steps // 4), 2)
-            res["mjx_ray_env"].append({"planar": planar, **r})
+            res["mjx_ray_env"].append({"planar": planar, "n_envs": n, **r})
         else:
             r = _safe(pid_completion, *a)
             res["pid"].append(r)
