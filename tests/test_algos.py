@@ -10,7 +10,7 @@ import pytest
 import jaxrl_ag
 from jaxrl_ag.algos import dqn, pg
 from jaxrl_ag.algos.baselines import cartpole_naive, make_reference
-from jaxrl_ag.algos.common import checkpoint
+from jaxrl_ag.algos.common import checkpoint, optim
 from jaxrl_ag.algos.common.evaluate import evaluate
 from jaxrl_ag.algos.mpc import MPPI, cartpole_cost
 
@@ -195,3 +195,26 @@ def test_gradient_mpc_costs_nothing_after_the_simulated_episode_ends():
             break
     assert steps < 60, "the constant push should end the episode inside the horizon"
     assert objective == steps
+
+
+def test_flat_optimiser_equals_the_per_leaf_chain():
+    """`optim.clipped_adam` runs clip + Adam on the parameters flattened into one vector: per element the same
+    arithmetic as optax's chain on each leaf (only the global norm's summation order differs), with clipping
+    active (grad norm > max) in some steps and not in others."""
+    import optax
+
+    keys = jax.random.split(jax.random.key(3), 4)
+    params = {"a": {"w": jax.random.normal(keys[0], (4, 64)), "b": jnp.zeros(64)},
+              "v": jax.random.normal(keys[1], (64, 1))}
+    flat, leaf = optim.clipped_adam(0.5, eps=1e-5), optax.chain(optax.clip_by_global_norm(0.5),
+                                                                   optax.scale_by_adam(eps=1e-5))
+    p_flat, p_leaf, s_flat, s_leaf = params, params, flat.init(params), leaf.init(params)
+    for i, scale in enumerate((0.01, 3.0, 0.05, 10.0)):
+        grads = jax.tree.map(lambda x, i=i, s=scale: s * jax.random.normal(jax.random.fold_in(keys[2], i), x.shape),
+                             params)
+        p_flat, s_flat = optim.step(flat, p_flat, grads, s_flat, jnp.float32(1e-2))
+        u, s_leaf = leaf.update(grads, s_leaf, p_leaf)
+        p_leaf = optax.apply_updates(p_leaf, jax.tree.map(lambda g: -1e-2 * g, u))
+    chex.assert_trees_all_equal_shapes(p_flat, params)
+    chex.assert_trees_all_close(p_flat, p_leaf, rtol=1e-5, atol=1e-6)
+    assert not np.allclose(np.asarray(p_flat["v"]), np.asarray(params["v"]))  # the steps moved the parameters
