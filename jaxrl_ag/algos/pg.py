@@ -96,15 +96,15 @@ class ReinforceConfig(_Common):
 @dataclass(frozen=True)
 class PPOConfig(_Common):
     """PPO. Defaults from PureJaxRL's CartPole config (`purejaxrl/ppo.py`: 4 epochs x 4 minibatches, clip
-    0.2, GAE 0.95, entropy 0.01, grad norm 0.5, annealed lr) with 64 envs x 32-step rollouts, 384k env steps
-    and a larger lr. Wall-clock follows the sequential steps (187 rollouts of 32 steps, 2992 gradient steps),
-    not the env steps. 16 seeds: all 16 >= 475 on the 2-core CPU (mean 499.9) and on an H200 (500.0, run
-    0.71 s against 1.57 s for the earlier 32 x 64 at 512k and lr 3e-3, which also gave 16/16;
-    benchmarks/results/training_NVIDIA_H200-session5a.json); 256k steps gave 15/16 at best (CPU)."""
+    0.2, GAE 0.95, entropy 0.01, grad norm 0.5, annealed lr) with 64 envs x 32-step rollouts, 307,200 env
+    steps and a larger lr. Wall-clock follows the sequential steps (150 rollouts of 32 steps, 2,400 gradient
+    steps), not the env steps. 16 seeds: all 16 >= 475 on the 2-core CPU (mean 499.9) and on an H200 (500.0,
+    run 0.71 s against 1.57 s for the earlier 32 x 64 at 512k and lr 3e-3, which also gave 16/16;
+    benchmarks/results/training_NVIDIA_H200-session5a.json); 204,800 steps gave 15/16 at best (CPU)."""
 
     num_envs: int = 64
     num_steps: int = 32
-    total_steps: int = 384_000
+    total_steps: int = 307_200  # 50 log intervals of 3 rollouts of 64 x 32
     learning_rate: float = 5e-3
     update_epochs: int = 4
     num_minibatches: int = 4
