@@ -262,10 +262,11 @@ def main(argv=None) -> int:
             res["env"].append({"planar": planar, "lidar_mode": mode, "n_envs": n, "batch_autoreset": k, **r})
         elif kind in LIDAR_KNOBS:
             mode, n = a
-            r = _safe(lidar_throughput, CropRow(planar=True, lidar_mode=mode), n, **LIDAR_KNOBS[kind])
+            knobs = LIDAR_KNOBS[kind]
+            r = _safe(lidar_throughput, CropRow(planar=True, lidar_mode=mode), n, **knobs)
             res["lidar"].append({"lidar_mode": mode,
-                                 "scatter_keys": "float32" if kind == "lidar_float_keys" else "int32",
-                                 "scatter": "hits only" if kind == "lidar_drop_misses" else "every test", **r})
+                                 "scatter_keys": "int32" if knobs.get("int_keys", True) else "float32",
+                                 "scatter": "hits only" if knobs.get("drop_misses", False) else "every test", **r})
         elif kind == "mjx_ray":
             planar, n = a
             r = _safe(env_throughput, CropRowMJXRay(planar=planar), n, max(2, steps // 4), 2)

@@ -138,15 +138,15 @@ class CropRow(Env[CropRowState, CropRowParams]):
     """
 
     def __init__(self, gt: bool = False, planar: bool = False, row_length: float = 120.0, window: int = 112,
-                 lidar_mode: str = "tiered", n_sub: int = 4, solver_iterations: int = M.SOLVER_ITERATIONS,
+                 lidar_mode: str = "tiered", n_sub: int = R.N_SUB, solver_iterations: int = M.SOLVER_ITERATIONS,
                  ls_iterations: int = M.LS_ITERATIONS):
         if lidar_mode not in ("dense", "sparse", "tiered"):
             raise ValueError(f"lidar_mode must be 'dense', 'sparse' or 'tiered', got {lidar_mode!r}")
         # The LiDAR window must hold every stalk within its reach on either side at the densest field.
         min_window = math.ceil(2 * (L.RANGE_MAX + 0.1) * 9.0) + 2
-        if not row_length > 0 or int(window) < min_window or int(n_sub) < 1:
-            raise ValueError(f"croprow needs row_length > 0, window >= {min_window} (stalks per row within the "
-                             f"LiDAR's {L.RANGE_MAX} m reach at 9 plants/m), n_sub >= 1")
+        if not row_length > 0 or int(window) < min_window:
+            raise ValueError(f"croprow needs row_length > 0 and window >= {min_window} (stalks per row within the "
+                             f"LiDAR's {L.RANGE_MAX} m reach at 9 plants/m)")
         R.check_physics(int(n_sub), solver_iterations, ls_iterations)  # ValueError unless ints >= 1
         self.solver_iterations, self.ls_iterations = int(solver_iterations), int(ls_iterations)
         self.gt, self.planar, self.row_length = bool(gt), bool(planar), float(row_length)

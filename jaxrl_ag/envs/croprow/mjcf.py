@@ -43,6 +43,21 @@ TUNE_KEYS = ("armature", "kv", "torque", "damping", "friction", "condim", "solre
              "eulerdamp", "noslip_iterations")
 
 
+def check_physics_settings(integrator: str = INTEGRATOR, **counts: int) -> None:
+    """ValueError unless every `counts` value (substeps, solver iterations, ...) is an int >= 1 and `integrator`
+    is one of INTEGRATORS."""
+    for name, val in counts.items():
+        if isinstance(val, bool) or not isinstance(val, int | np.integer) or val < 1:
+            raise ValueError(f"croprow physics: {name} must be an int >= 1, got {val!r}")
+    if integrator not in INTEGRATORS:
+        raise ValueError(f"croprow physics: integrator must be one of {INTEGRATORS}, got {integrator!r}")
+
+
+def _sol_attrs(solref: str | None, solimp: str | None) -> str:
+    """` solref=".." solimp=".."` for the given ones (None: attribute omitted, MuJoCo's default)."""
+    return (f' solref="{solref}"' if solref is not None else "") + (f' solimp="{solimp}"' if solimp is not None else "")
+
+
 def robot_body(pos=(0.0, 0.0, WHEEL_RADIUS), quat=(1.0, 0.0, 0.0, 0.0), free: bool = True,
                armature: float = WHEEL_ARMATURE, damping: float = WHEEL_DAMPING, friction: str = WHEEL_FRICTION,
                condim: int = WHEEL_CONDIM, solref: str | None = None, solimp: str | None = None) -> str:
@@ -50,7 +65,7 @@ def robot_body(pos=(0.0, 0.0, WHEEL_RADIUS), quat=(1.0, 0.0, 0.0, 0.0), free: bo
     contact constants (defaults: today's model; `solref`/`solimp` None = MuJoCo's defaults 0.02 1 /
     0.9 0.95 0.001)."""
     L, W, H = CHASSIS_SIZE
-    sol = (f' solref="{solref}"' if solref is not None else "") + (f' solimp="{solimp}"' if solimp is not None else "")
+    sol = _sol_attrs(solref, solimp)
     wheels = []
     for name, sx, sy in (("fl", 1, 1), ("fr", 1, -1), ("rl", -1, 1), ("rr", -1, -1)):
         wheels.append(
@@ -81,7 +96,8 @@ def robot_mjcf(timestep: float = 0.01, iterations: int = SOLVER_ITERATIONS, ls_i
     """The wheeled robot alone on a flat plane (the physics model stepped by `mjx.step`), physics `timestep` (s).
 
     Solver: `iterations` Newton iterations (at most; MJX stops early at the tolerance) with `ls_iterations`
-    line-search steps each, by default 4 and 4 instead of MuJoCo's 100/50. MJX runs the solver
+    line-search steps each, by default SOLVER_ITERATIONS (3) and LS_ITERATIONS (4) instead of MuJoCo's
+    100/50. MJX runs the solver
     as a loop over the whole batch, so its iteration cap is the physics' cost on a GPU (MJX's docs advise
     cutting both for speed); with 4 wheel contacts the speed and yaw rate over 3 s under a constant command
     match the 100-iteration solve to 1e-3 relative (measured on this model). Wheels collide with the ground
@@ -95,11 +111,7 @@ def robot_mjcf(timestep: float = 0.01, iterations: int = SOLVER_ITERATIONS, ls_i
     None = MuJoCo's defaults, whose timeconst MuJoCo raises to 2 timesteps anyway); options `impratio`,
     `cone` ("pyramidal"/"elliptic"), `<flag eulerdamp>` ("enable"/"disable"), `noslip_iterations`
     (None = attribute omitted)."""
-    for name, val in (("iterations", iterations), ("ls_iterations", ls_iterations)):
-        if isinstance(val, bool) or not isinstance(val, int | np.integer) or val < 1:
-            raise ValueError(f"croprow physics: {name} must be an int >= 1, got {val!r}")
-    if integrator not in INTEGRATORS:
-        raise ValueError(f"croprow physics: integrator must be one of {INTEGRATORS}, got {integrator!r}")
+    check_physics_settings(integrator, iterations=iterations, ls_iterations=ls_iterations)
     if cone not in (None, "pyramidal", "elliptic"):
         raise ValueError(f"croprow physics: cone must be 'pyramidal' or 'elliptic', got {cone!r}")
     if eulerdamp not in (None, "enable", "disable"):
@@ -107,7 +119,7 @@ def robot_mjcf(timestep: float = 0.01, iterations: int = SOLVER_ITERATIONS, ls_i
     opt = "".join(f' {k}="{v}"' for k, v in (("impratio", impratio), ("cone", cone),
                                              ("noslip_iterations", noslip_iterations)) if v is not None)
     flag = f'<flag eulerdamp="{eulerdamp}"/>' if eulerdamp is not None else ""
-    sol = (f' solref="{solref}"' if solref is not None else "") + (f' solimp="{solimp}"' if solimp is not None else "")
+    sol = _sol_attrs(solref, solimp)
     return (f'<mujoco model="terrasentia"><option timestep="{timestep}" integrator="{integrator}" '
             f'iterations="{int(iterations)}" ls_iterations="{int(ls_iterations)}"{opt}'
             + (f'>{flag}</option>' if flag else '/>')

@@ -13,8 +13,8 @@ physics, see env.py: MJX's hfield collision with per-env fields would need a per
 timestep 0.025 s x 4 substeps per 0.1 s control step, the Newton solver capped at 3 iterations x 4 line-search
 steps (static settings of `step`; benchmarks/croprow_physics_variants.py measures the alternatives: on one H200,
 8192 envs, 5.2 ms a control step, against 7.3 ms at 5 x 4 x 4 and 4.2 ms at 4 x 2 x 4, which fails the
-physics tests). Planar: the
-lagged command is integrated as a unicycle (x, y, yaw) with the same substeps; no dynamics (fast).
+physics tests). Planar: the lagged command is integrated as a unicycle (x, y, yaw) with the same substeps; no
+dynamics (fast).
 """
 
 from __future__ import annotations
@@ -23,7 +23,6 @@ import functools
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 from flax import struct
 
 from jaxrl_ag.envs.croprow import mjcf as M
@@ -31,10 +30,12 @@ from jaxrl_ag.envs.croprow import mjcf as M
 # Drive controller and skid-steer factor (ours), tuned for the 0.02 s physics step (5 substeps): the gyro
 # feedback's loop gain is about 2 K_YAW / (CHI * TRACK) per substep, and at K_YAW = 1 it made the wheels chatter
 # in stick-slip at 0.02 s (0.6 rad/s of yaw noise driving straight). K_YAW = 0.5 with CHI = 2.25 (and the
-# wheel armature of mjcf.py) passes every physics test at 5 and at 10 substeps and matches a 20-substep,
-# 100-iteration solve of the same model to 0.005 m/s and 0.02 rad/s (benchmarks/results/croprow_physics_retune_cpu).
+# wheel armature of mjcf.py) passes every physics test at 4, 5 and 10 substeps (N_SUB: 4) and matches a
+# 20-substep, 100-iteration solve of the same model to 0.005 m/s and 0.02 rad/s at 5 substeps
+# (benchmarks/results/croprow_physics_retune_cpu).
 K_YAW = 0.5  # m/s per rad/s, yaw-rate feedback gain of the drive controller
 CHI = 2.25  # skid-steer track expansion factor of our MJCF (calibrated: tests/test_croprow.py turn test)
+N_SUB = 4  # physics substeps per 0.1 s control step (0.025 s each; see the module docstring)
 
 
 @struct.dataclass
@@ -70,11 +71,7 @@ def mj_models(timestep: float = 0.01, iterations: int = M.SOLVER_ITERATIONS, ls_
 
 def check_physics(n_sub: int, iterations: int, ls_iterations: int, integrator: str = M.INTEGRATOR) -> None:
     """ValueError unless `n_sub`, `iterations`, `ls_iterations` are ints >= 1 and `integrator` is in M.INTEGRATORS."""
-    for name, val in (("n_sub", n_sub), ("iterations", iterations), ("ls_iterations", ls_iterations)):
-        if isinstance(val, bool) or not isinstance(val, int | np.integer) or val < 1:
-            raise ValueError(f"croprow physics: {name} must be an int >= 1, got {val!r}")
-    if integrator not in M.INTEGRATORS:
-        raise ValueError(f"croprow physics: integrator must be one of {M.INTEGRATORS}, got {integrator!r}")
+    M.check_physics_settings(integrator, n_sub=n_sub, iterations=iterations, ls_iterations=ls_iterations)
 
 
 def _quat_to_euler(q):
@@ -103,7 +100,7 @@ def init_state(x, y, yaw, planar: bool, timestep: float = 0.01) -> RobotState:
 
 
 def step(s: RobotState, v_target: jax.Array, w_target: jax.Array, tau: jax.Array, planar: bool,
-         n_sub: int = 4, dt_ctrl: float = 0.1, chi: jax.Array = CHI, iterations: int = M.SOLVER_ITERATIONS,
+         n_sub: int = N_SUB, dt_ctrl: float = 0.1, chi: jax.Array = CHI, iterations: int = M.SOLVER_ITERATIONS,
          ls_iterations: int = M.LS_ITERATIONS, integrator: str = M.INTEGRATOR, tune: tuple = (),
          k_yaw: float = K_YAW) -> RobotState:
     """Advance one control period `dt_ctrl` (s) in `n_sub` substeps under the command (m/s, rad/s).
