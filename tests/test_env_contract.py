@@ -202,6 +202,52 @@ def test_autoreset_truncation_keeps_final_obs():
     assert not np.array_equal(np.asarray(ts.obs), np.asarray(ts.info["final_obs"]))
 
 
+# The envs whose obs is a function of the state (they implement `Env.observe`).
+OBSERVED = ["cartpole", "cartpole-continuous"]
+
+
+class _SelectObsAutoReset(jaxrl_ag.core.Wrapper):
+    """Reference: the obs selected between the reset's and the step's like the state (no `Env.observe`)."""
+
+    def step(self, key, state, action, params=None):
+        ts = self.env.step(key, state, action, params)
+        obs_r, state_r = self.env.reset(key, params)
+        pick = lambda a, b: jax.tree.map(lambda u, v: jnp.where(ts.done, u, v), a, b)  # noqa: E731
+        return ts.replace(obs=pick(obs_r, ts.obs), state=pick(state_r, ts.state), info={**ts.info, "final_obs": ts.obs})
+
+
+@pytest.mark.parametrize("name", OBSERVED)
+def test_observe_is_the_obs_and_autoreset_reads_it_back_unchanged(name):
+    """`Env.observe(state)` returns what reset/step return with that state, and `AutoReset`, which then reads
+    the obs back from the kept state, gives bit for bit the trajectory of selecting the obs (terminations and
+    truncations included), scanned and jitted as in training."""
+    env, params = jaxrl_ag.make(name, max_steps=40)
+    space = env.action_space(params)
+    b = 64
+    obs0, state0 = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(jax.random.key(0), b), params)
+    np.testing.assert_array_equal(jax.vmap(env.observe, in_axes=(0, None))(state0, params), obs0)
+
+    def run(wrapped):
+        def body(carry, k):
+            state, _ = carry
+            ka, ks = jax.random.split(k)
+            action = jax.vmap(space.sample)(jax.random.split(ka, b))
+            ts = jax.vmap(wrapped.step, in_axes=(0, 0, 0, None))(jax.random.split(ks, b), state, action, params)
+            raw = jax.vmap(env.step, in_axes=(0, 0, 0, None))(jax.random.split(ks, b), state, action, params)
+            seen = jax.vmap(env.observe, in_axes=(0, None))(raw.state, params)
+            return (ts.state, ts.obs), (ts.obs, ts.done, ts.info["final_obs"], seen, raw.obs)
+
+        return jax.jit(lambda: jax.lax.scan(body, (state0, obs0), jax.random.split(jax.random.key(1), 300)))()
+
+    (s_new, _), (obs, done, final, seen, raw_obs) = run(AutoReset(env))
+    (s_ref, _), (obs_ref, done_ref, final_ref, _, _) = run(_SelectObsAutoReset(env))
+    np.testing.assert_array_equal(seen, raw_obs)  # observe == step's obs, every step
+    assert int(done.sum()) > 100  # many resets happened
+    for a, r in [(obs, obs_ref), (done, done_ref), (final, final_ref)]:
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(r))
+    chex.assert_trees_all_equal(s_new, s_ref)
+
+
 def test_registry_errors_name_valid_choices():
     with pytest.raises(ValueError, match="valid: .*cartpole"):
         jaxrl_ag.make("nope")

@@ -123,6 +123,12 @@ class Env(Generic[TState, TParams]):
         ts = self.step_env(key, state, action, params)
         return ts.replace(info={**ts.info, "invalid_action": n_invalid})
 
+    def observe(self, state: TState, params: TParams) -> Any | None:
+        """The observation that `reset` and `step` return with `state`, where it is a pure function of the
+        state (cartpole: the state variables); `None` (the default) where it is not (a noisy LiDAR scan).
+        `AutoReset` uses it to read the obs back from the state it keeps."""
+        return None
+
     def reset_env(self, key: jax.Array, params: TParams) -> tuple[jax.Array, TState]:
         raise NotImplementedError
 

@@ -50,6 +50,9 @@ class Wrapper(Env):
     def step(self, key: jax.Array, state: Any, action: Any, params: Any = None) -> Timestep:
         return self.env.step(key, state, action, params)
 
+    def observe(self, state: Any, params: Any) -> Any | None:
+        return self.env.observe(state, params)
+
     def observation_space(self, params: Any = None) -> Space:
         return self.env.observation_space(params)
 
@@ -109,6 +112,9 @@ class TimeLimit(Wrapper):
         truncated = jnp.logical_or(ts.truncated, time >= self._limit(params))
         return ts.replace(state=TimeLimitState(ts.state, time), truncated=truncated)
 
+    def observe(self, state: TimeLimitState, params: Any) -> Any | None:
+        return self.env.observe(state.env_state, params)
+
 
 class AutoReset(Wrapper):
     """Reset finished episodes inside `step`.
@@ -116,6 +122,12 @@ class AutoReset(Wrapper):
     When `terminated | truncated`, the returned `obs` and `state` are those of a fresh episode, while
     `info["final_obs"]` holds the last observation of the finished one (equal to `obs` otherwise).
     Off-policy learners must use `final_obs` as s' so that truncated transitions bootstrap correctly.
+
+    Where the env's obs is a function of its state (`Env.observe`), the obs is read back from the selected
+    state behind an optimisation barrier: the same values, but XLA no longer recomputes the obs select from
+    the old state in a fusion of its own, which kept the old state alive and made it copy every state array
+    of a scanned loop each step. On an H100 that took cartpole's random-policy scan at 262,144 envs from
+    0.64x to 1.65x gymnax (`benchmarks/throughput_variants.py`, `obs-after-barrier`).
     """
 
     def step(self, key: jax.Array, state: Any, action: Any, params: Any = None) -> Timestep:
@@ -126,11 +138,12 @@ class AutoReset(Wrapper):
         reset_key = key if self.env.deterministic_step else jax.random.fold_in(key, 0x5EED)
         reset_obs, reset_state = self.env.reset(reset_key, params)
         done = ts.done
-        return ts.replace(
-            obs=_select(done, reset_obs, ts.obs),
-            state=_select(done, reset_state, ts.state),
-            info={**ts.info, "final_obs": ts.obs},
-        )
+        state = _select(done, reset_state, ts.state)
+        kept = jax.lax.optimization_barrier(state)
+        obs = self.env.observe(kept, params)
+        if obs is None:  # not a function of the state: select it too (the unused barrier is dropped)
+            obs, kept = _select(done, reset_obs, ts.obs), state
+        return ts.replace(obs=obs, state=kept, info={**ts.info, "final_obs": ts.obs})
 
 
 @struct.dataclass
@@ -154,6 +167,9 @@ class EpisodeStats(Wrapper):
         obs, env_state = self.env.reset(key, params)
         zf, zi = jnp.zeros((), jnp.float32), jnp.zeros((), jnp.int32)
         return obs, EpisodeStatsState(env_state, zf, zi, zf, zi)
+
+    def observe(self, state: EpisodeStatsState, params: Any) -> Any | None:
+        return self.env.observe(state.env_state, params)
 
     def step(self, key: jax.Array, state: EpisodeStatsState, action: Any, params: Any = None) -> Timestep:
         ts = self.env.step(key, state.env_state, action, params)

@@ -114,6 +114,9 @@ class CartPole(Env[CartPoleState, CartPoleParams]):
         state = CartPoleState(x, x_dot, theta, theta_dot, jnp.zeros((), bool))
         return state.obs, state
 
+    def observe(self, state: CartPoleState, params: CartPoleParams) -> jax.Array:
+        return state.obs
+
     def force(self, action: jax.Array, params: CartPoleParams) -> jax.Array:
         """Horizontal force (N) for a sanitised action."""
         return jnp.where(action == 1, params.force_mag, -params.force_mag)
@@ -153,6 +156,9 @@ class CartPoleContinuous(CartPole):
     """The same system driven by a continuous force a * force_mag, a in [-1, 1] (shape (1,))."""
 
     continuous = True
+
+    def observe(self, state: CartPoleState, params: CartPoleParams) -> jax.Array:
+        return state.obs
 
     def force(self, action: jax.Array, params: CartPoleParams) -> jax.Array:
         return action[0] * params.force_mag
