@@ -30,7 +30,7 @@ cartpole-throughput() {
 cartpole-variants() { step ${VARIANT_LIMIT:-100} python3 benchmarks/throughput_variants.py ${VARIANT_SIZES:-262144}; }
 cartpole-profile() { step 60 python3 benchmarks/throughput_profile.py 262144 --dump "$RES/hlo"; }
 cartpole-training() {
-  step 200 python3 benchmarks/training.py --algos dqn,ppo --isolate --out "$RES" --tag "$TAG" --overwrite
+  step ${TRAIN_LIMIT:-200} python3 benchmarks/training.py --algos dqn,ppo --isolate --out "$RES" --tag "$TAG" --overwrite
 }
 cartpole-training-ppo() {  # the PPO row alone (ours and rejax), for a short session
   step 80 python3 benchmarks/training.py --algos ppo --isolate --out "$RES" --tag "$TAG-ppo" --overwrite
@@ -48,6 +48,29 @@ cartpole-training-compile() {  # PPO under each candidate compile-option set, th
 cartpole-training-threefry() {  # ours with threefry as one CUDA kernel (jax_threefry_gpu_kernel_lowering)
   step ${THREEFRY_LIMIT:-90} python3 benchmarks/training.py --algos ${THREEFRY_ALGOS:-ppo,dqn} --peers none --isolate \
     --threefry-kernel --out "$RES" --tag "$TAG-threefry-kernel" --overwrite
+}
+cartpole-training-cmdbuf() {  # CUDA graphs for while loops (and ptxas -O0) against the library's options, + rejax
+  step ${CMDBUF_LIMIT:-260} python3 benchmarks/training.py --algos ppo,dqn --isolate --out "$RES" \
+    --xla ${CMDBUF_XLA:-library,cmdbuf-while,ptxas-o0-while} --tag "$TAG-cmdbuf" --overwrite
+}
+dqn-sweep() {  # DQN's reliability: its variants on 64 seeds each (one process)
+  step ${DQN_SWEEP_LIMIT:-220} python3 benchmarks/training.py --algos dqn --peers none --seeds 64 --out "$RES" \
+    --variants ${DQN_VARIANTS:-dqn,dqn-eps05,dqn-lr2e-3,dqn-clip1,dqn-lr2e-3-gamma098} \
+    --xla ${DQN_XLA:-library} --tag "$TAG-dqn64" --overwrite
+}
+dqn-pick() {  # the DQN variant with the most of 64 seeds >= 475 in dqn-sweep; then it, the defaults and rejax on 16
+  local best
+  best=$(python3 -c "import json,sys; r=[x for x in json.load(open(sys.argv[1]))['rows'] if 'seeds_ge_475' in x]; \
+r.sort(key=lambda x: (-x['seeds_ge_475'], x['total_s'])); print(r[0]['variant'])" "$RES/training_$TAG-dqn64.json")
+  echo "picked $best"
+  step ${DQN_PICK_LIMIT:-200} python3 benchmarks/training.py --algos dqn,ppo --isolate --out "$RES" \
+    --variants $(echo "ppo,dqn,$best" | tr ',' '\n' | sort -u | paste -sd,) --tag "$TAG-dqn-pick" --overwrite
+}
+cartpole-variants-cmdbuf() {  # the copy-free step variants, with XLA's default command buffers, then with loops in them
+  export VARIANTS=${VARIANTS:-gymnax,ours,select-obs,packed-state}
+  step ${VARIANT_LIMIT:-100} python3 benchmarks/throughput_variants.py ${VARIANT_SIZES:-262144,65536}
+  XLA_FLAGS="--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL" \
+    step ${VARIANT_LIMIT:-100} python3 benchmarks/throughput_variants.py ${VARIANT_SIZES:-262144,65536}
 }
 training-hlo() { step 90 python3 benchmarks/training_hlo.py --algos ppo,dqn --dump "$RES/hlo"; }
 cartpole-table() { step 150 python3 benchmarks/cartpole_table.py --out "$RES" --tag "$TAG" --overwrite; }
@@ -67,6 +90,9 @@ croprow-physics() {  # MJX solver/substep variants, physics alone (accuracy is c
 }
 croprow-lidar-test() {  # the LiDAR against MuJoCo's mj_ray on the GPU (TF32 would break it)
   step ${LIDAR_TEST_LIMIT:-90} python3 -m pytest -q -p no:cacheprovider tests/test_croprow.py -k "mj_ray or noise"
+}
+cartpole-tests() {  # the cartpole and AutoReset contract tests on the GPU (Env.observe's bit-identical read-back)
+  step 120 python3 -m pytest -q -p no:cacheprovider tests/test_env_contract.py tests/test_cartpole.py -k "cartpole or autoreset or observe"
 }
 tests() { step 150 python3 -m pytest -q -p no:cacheprovider tests/test_env_contract.py tests/test_rng.py; }
 {

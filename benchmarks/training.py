@@ -53,13 +53,32 @@ SWEEP = {
     "ppo-unflat": ("ppo", pg.PPOConfig()),
     # the PPO defaults before the fifth session
     "ppo-32x64-512k": ("ppo", pg.PPOConfig(num_envs=32, num_steps=64, total_steps=512_000, learning_rate=3e-3)),
-    "dqn-rejax-lr": ("dqn", dqn.Config(lr_anneal=False, learning_rate=1e-3)),  # rejax's config exactly
+    "dqn-rejax-lr": ("dqn", dqn.Config(lr_anneal=False, learning_rate=1e-3, eps_fraction=0.5)),  # rejax exactly
     "ppo-256k": ("ppo", pg.PPOConfig(total_steps=256_000)),
+    # DQN's reliability at 100k steps (seeds whose final greedy policy collapsed after reaching 475). Each is
+    # the default with one change; the sixth session's 64-seed sweeps ran them on the default of then
+    # (eps_fraction 0.5), each row's full config is in its JSON.
+    "dqn-eps05": ("dqn", dqn.Config(eps_fraction=0.5)),  # the default before the sixth session (rejax's)
+    "dqn-buf100k": ("dqn", dqn.Config(buffer_size=100_000)),  # keep every transition: no forgetting of failures
+    "dqn-huber": ("dqn", dqn.Config(loss="huber")),
+    "dqn-buf100k-huber": ("dqn", dqn.Config(buffer_size=100_000, loss="huber")),
+    "dqn-tau01": ("dqn", dqn.Config(tau=0.01)),  # a slower target
+    "dqn-h128": ("dqn", dqn.Config(hidden=(128, 128))),
+    "dqn-lr1e-3": ("dqn", dqn.Config(learning_rate=1e-3)),
+    "dqn-lr2e-3": ("dqn", dqn.Config(learning_rate=2e-3)),
+    "dqn-lr3e-3": ("dqn", dqn.Config(learning_rate=3e-3)),
+    "dqn-tau05": ("dqn", dqn.Config(tau=0.05)),  # a faster target
+    "dqn-ls1k": ("dqn", dqn.Config(learning_starts=1_000)),
+    "dqn-gamma098": ("dqn", dqn.Config(gamma=0.98)),  # a shorter horizon: smaller Q values
+    "dqn-lr2e-3-gamma098": ("dqn", dqn.Config(learning_rate=2e-3, gamma=0.98)),
+    "dqn-clip1": ("dqn", dqn.Config(max_grad_norm=1.0)),
+    "dqn-20x10": ("dqn", dqn.Config(num_envs=20, updates_per_iter=10, target_period=10)),  # half the iterations
 }
 
 
 # Compile-option sets to compare (`--xla a,b,...`): the library's, XLA's defaults, and alternatives (each a
 # DebugOptions field; the CPU backend ignores the xla_gpu_* ones but honours the LLVM level).
+CMDBUF_WHILE = "FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL"
 XLA_CHOICES = {
     "library": COMPILER_OPTIONS,
     "none": {},
@@ -69,6 +88,11 @@ XLA_CHOICES = {
     "par16": {**COMPILER_OPTIONS, "xla_gpu_force_compilation_parallelism": 16},  # LLVM/ptxas on 16 threads
     "cheap-llvm": {**COMPILER_OPTIONS, "xla_llvm_disable_expensive_passes": True},
     "ptxas-o0": {**COMPILER_OPTIONS, "xla_gpu_disable_gpuasm_optimizations": True},  # ptxas without -O3
+    # CUDA graphs for while loops and conditionals too (XLA captures fusions and library calls by default), so
+    # a loop step needs no host round trip for its predicate
+    "cmdbuf-while": {**COMPILER_OPTIONS, "xla_gpu_enable_command_buffer": CMDBUF_WHILE},
+    "ptxas-o0-while": {**COMPILER_OPTIONS, "xla_gpu_disable_gpuasm_optimizations": True,
+                       "xla_gpu_enable_command_buffer": CMDBUF_WHILE},
     "cheap-all": {**COMPILER_OPTIONS, "xla_gpu_force_compilation_parallelism": 16,
                   "xla_llvm_disable_expensive_passes": True, "xla_gpu_disable_gpuasm_optimizations": True},
 }
