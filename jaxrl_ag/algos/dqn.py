@@ -36,10 +36,14 @@ from jaxrl_ag.core.wrappers import AutoReset, EpisodeStats
 class Config:
     """DQN settings. The defaults are rejax's published CartPole-v1 DQN config
     (`configs/gymnax/cartpole.yaml` in keraJLi/rejax: 10 envs, 5 updates of batch 100 per step, dueling
-    double DQN, swish, Polyak 0.98 once per env step, MSE loss, epsilon 1 -> 0.05 over half the run) with
-    one change: the learning rate starts at 1.5e-3 and decays linearly to 0, which steadies the final greedy
-    policy (16 seeds on an H100: 15 >= 475 against 14 with rejax's constant 1e-3;
-    benchmarks/results/training_*.json)."""
+    double DQN, swish, Polyak 0.98 once per env step, MSE loss, epsilon 1 -> 0.05) with two changes:
+    - the learning rate starts at 1.5e-3 and decays linearly to 0, which steadies the final greedy policy
+      (16 seeds on an H100: 15 >= 475 against 14 with rejax's constant 1e-3);
+    - epsilon decays over the first 20% of the run rather than half of it: 60 of 64 seeds >= 475 against 59
+      (the same within noise), and 15 of the benchmark's 16 against 12 (one H100,
+      `benchmarks/results/training_NVIDIA_H100_80GB_HBM3-dqn64-sweep2.json` and `-dqn-pick.json`, where
+      eleven variants were tried on 64 seeds and this one picked before its 16-seed run).
+    A single seed's final greedy policy can still collapse after it reached 500 (about 1 in 16)."""
 
     env: str = "cartpole"
     env_params: dict[str, Any] = field(default_factory=dict)
@@ -54,7 +58,7 @@ class Config:
     gamma: float = 0.99
     eps_start: float = 1.0
     eps_end: float = 0.05
-    eps_fraction: float = 0.5  # fraction of the run over which epsilon decays linearly
+    eps_fraction: float = 0.2  # fraction of the run over which epsilon decays linearly (rejax: 0.5)
     target_period: int = 5  # updates between target updates (= once per env step with updates_per_iter=5)
     tau: float = 0.02  # target <- tau * online + (1 - tau) * target
     loss: str = "mse"  # "mse" or "huber" (delta = 1, the seed's choice)
