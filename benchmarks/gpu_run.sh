@@ -72,6 +72,9 @@ cartpole-variants-cmdbuf() {  # the copy-free step variants, with XLA's default 
   XLA_FLAGS="--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL" \
     step ${VARIANT_LIMIT:-100} python3 benchmarks/throughput_variants.py ${VARIANT_SIZES:-262144,65536}
 }
+lidar-hlo() {  # the LiDAR scan's kernels, output sizes and time (issue 3: which per-test arrays hit memory)
+  step 90 python3 benchmarks/lidar_hlo.py --n-envs 8192 --dump "$RES/hlo"
+}
 training-hlo() { step 90 python3 benchmarks/training_hlo.py --algos ppo,dqn --dump "$RES/hlo"; }
 cartpole-table() { step 150 python3 benchmarks/cartpole_table.py --out "$RES" --tag "$TAG" --overwrite; }
 aircraft() { step 90 python3 benchmarks/aircraft_capacity.py --out "$RES"; }
