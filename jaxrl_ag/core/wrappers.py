@@ -127,7 +127,8 @@ class AutoReset(Wrapper):
     state behind an optimisation barrier: the same values, but XLA no longer recomputes the obs select from
     the old state in a fusion of its own, which kept the old state alive and made it copy every state array
     of a scanned loop each step. On an H100 that took cartpole's random-policy scan at 262,144 envs from
-    0.64x to 1.65x gymnax (`benchmarks/throughput_variants.py`, `obs-after-barrier`).
+    0.64x to 1.64x gymnax (`benchmarks/throughput.py`; the old form is `select-obs` in
+    `benchmarks/throughput_variants.py`).
     """
 
     def step(self, key: jax.Array, state: Any, action: Any, params: Any = None) -> Timestep:

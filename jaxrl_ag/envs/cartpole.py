@@ -157,9 +157,6 @@ class CartPoleContinuous(CartPole):
 
     continuous = True
 
-    def observe(self, state: CartPoleState, params: CartPoleParams) -> jax.Array:
-        return state.obs
-
     def force(self, action: jax.Array, params: CartPoleParams) -> jax.Array:
         return action[0] * params.force_mag
 
