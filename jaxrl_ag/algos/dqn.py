@@ -41,8 +41,8 @@ class Config:
       (16 seeds on an H100: 15 >= 475 against 14 with rejax's constant 1e-3);
     - epsilon decays over the first 20% of the run rather than half of it: 60 of 64 seeds >= 475 against 59
       (the same within noise), and 15 of the benchmark's 16 against 12 (one H100,
-      `benchmarks/results/training_NVIDIA_H100_80GB_HBM3-dqn64-sweep2.json` and `-dqn-pick.json`, where
-      eleven variants were tried on 64 seeds and this one picked before its 16-seed run).
+      `benchmarks/results/training_NVIDIA_H100_80GB_HBM3-dqn64-sweep{1,2}.json` and `-dqn-pick.json`:
+      sixteen variants were tried on 64 seeds and this one picked before its 16-seed run).
     A single seed's final greedy policy can still collapse after it reached 500 (about 1 in 16)."""
 
     env: str = "cartpole"
