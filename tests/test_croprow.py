@@ -57,16 +57,20 @@ def test_field_ranges_sorted_and_soil_slope():
     assert not np.array_equal(np.asarray(_field(4).x), np.asarray(a.x))
 
 
+def _rays_and_candidates(f, pose, window=128):
+    """For one pose (x, y, z, yaw, pitch, roll): rotation, beam origin and directions, far and near stalks."""
+    rot = L.rotation(pose[3], pose[4], pose[5])
+    o, dirs = L.beam_rays(pose[:3], rot, jnp.asarray(M.LIDAR_MOUNT, jnp.float32), jnp.asarray(L.beam_angles()))
+    return (rot, o, dirs, L.window(f, o[0], window, L.RANGE_MAX + 0.1),
+            L.window(f, o[0], L.TIER_NEAR_WINDOW, L.TIER_NEAR_REACH))
+
+
 @pytest.fixture(scope="module")
 def scan_fn():
     ang = jnp.asarray(L.beam_angles())
-    mount = jnp.asarray(M.LIDAR_MOUNT, jnp.float32)
 
     def one(f, pose):
-        rot = L.rotation(pose[3], pose[4], pose[5])
-        o, dirs = L.beam_rays(pose[:3], rot, mount, ang)
-        cand = L.window(f, o[0], 128, L.RANGE_MAX + 0.1)
-        near = L.window(f, o[0], L.TIER_NEAR_WINDOW, L.TIER_NEAR_REACH)
+        rot, o, dirs, cand, near = _rays_and_candidates(f, pose)
         return (o, dirs, L.cast(o, dirs, cand, mode="dense"),
                 L.cast(o, dirs, cand, mode="sparse", angles=ang, rot=rot),
                 L.cast(o, dirs, cand, mode="sparse", angles=ang, rot=rot, int_keys=False),
@@ -135,6 +139,67 @@ def test_lidar_matches_mujoco_mj_ray_1000_poses(scan_fn):
     assert max_err < 1e-4, max_err
     assert n_poses > 990 and n_sparse > 800
     assert n_hits > 100_000 and n_ground > 1000  # the test exercised stalks and tilted beams hitting soil
+
+
+def test_blocks_lidar_kernel_matches_mj_ray_and_dense():
+    """The "blocks" mode (the tiered tests fused into one Pallas kernel; interpret mode off the GPU) against
+    MuJoCo's mj_ray on the exported scene: identical hit/miss and ranges within 1e-4 m on 2 fields x 12 poses
+    (x 200 on a GPU, where the kernel is compiled by Triton; those with no stalk within 0.14 m of the sensor,
+    the tiers' exact domain), and the hits of "dense"."""
+    per_field = 200 if jax.default_backend() == "gpu" else 12
+
+    def one(f, pose):
+        rot, o, dirs, cand, near = _rays_and_candidates(f, pose, window=112)
+        return o, dirs, L.cast(o, dirs, cand, mode="dense"), L.cast(o, dirs, cand, mode="blocks", rot=rot, near=near)
+
+    scan = jax.jit(jax.vmap(one, in_axes=(None, 0)))
+    rng = np.random.default_rng(7)
+    group = np.array([1, 0, 1, 0, 0, 0], np.uint8)
+    n_checked = n_hits = 0
+    for seed in range(2):
+        f = _field(200 + seed)
+        m = M.scene_model(M.to_mjcf(f, row_length=ROW))
+        d = mujoco.MjData(m)
+        mujoco.mj_forward(m, d)
+        poses = _poses(rng, f, per_field)
+        origins, dirs, dense, blocks = (np.asarray(a) for a in scan(f, jnp.asarray(poses)))
+        chex.assert_shape(blocks, (per_field, L.N_BEAMS))
+        xs, ys = np.asarray(f.x)[np.asarray(f.valid)], np.asarray(f.y)[np.asarray(f.valid)]
+        rs = np.asarray(f.r)[np.asarray(f.valid)]
+        gid, dist = np.zeros(L.N_BEAMS, np.int32), np.zeros(L.N_BEAMS)
+        for i in range(len(poses)):
+            o64, d64 = origins[i].astype(np.float64), dirs[i].astype(np.float64)
+            if (np.hypot(xs - o64[0], ys - o64[1]) - rs).min() <= 0.14:
+                continue
+            mujoco.mj_multiRay(m, d, o64, d64.reshape(-1), group, 1, -1, gid, dist, None, L.N_BEAMS, L.RANGE_MAX)
+            ref_hit = (dist >= 0) & (dist < L.RANGE_MAX)
+            hit = blocks[i] < L.RANGE_MAX
+            np.testing.assert_array_equal(hit, ref_hit, err_msg=f"hit/miss differs from mj_ray, field {seed} pose {i}")
+            np.testing.assert_array_equal(hit, dense[i] < L.RANGE_MAX)
+            if hit.any():
+                assert np.abs(blocks[i][hit] - dist[hit]).max() < 1e-4
+                np.testing.assert_allclose(blocks[i][hit], dense[i][hit], atol=1e-6)
+            n_checked += 1
+            n_hits += int(hit.sum())
+    assert n_checked >= 0.8 * 2 * per_field and n_hits > 80 * n_checked
+
+
+def test_blocks_lidar_kernel_lowers_for_cuda_to_triton():
+    """The "blocks" kernel's CUDA lowering (the Pallas -> Triton step, which needs no GPU) builds, batched the
+    way the env batches it (vmap adds the grid axis), into one Triton kernel call."""
+    from jaxrl_ag.envs.croprow import lidar_blocks
+
+    def zeros(shape, dtype=jnp.float32):
+        return jnp.zeros((4,) + shape, dtype)
+
+    def tier(c):
+        return tuple(zeros((c,)) for _ in range(6)) + (zeros((c,), bool),)
+
+    scan = jax.vmap(lambda oz, beams, far, near, rot: lidar_blocks.tests_min(oz, beams, far, near, rot, (16, 64),
+                                                                              interpret=False))
+    args = (zeros(()), tuple(zeros((L.N_BEAMS,)) for _ in range(5)), tier(448), tier(80), zeros((3, 3)))
+    text = jax.jit(scan).trace(*args).lower(lowering_platforms=("cuda",)).as_text()
+    assert text.count("__gpu$xla.gpu.triton") == 1
 
 
 def test_lidar_noise_and_dropout():

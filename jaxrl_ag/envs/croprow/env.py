@@ -132,7 +132,8 @@ class CropRow(Env[CropRowState, CropRowParams]):
     Static settings: `planar` (kinematic planar base instead of the MJX wheeled robot), `row_length` (m),
     `window` (stalks per row the LiDAR tests; the default 112 is the least that holds every stalk within
     its reach), `lidar_mode` ("tiered", the default, "sparse" or "dense": the same exact ranges from fewer
-    or more ray-stalk tests; "dense" is also exact for stalks within 0.13 m of the sensor, see lidar.py),
+    or more ray-stalk tests; "dense" is also exact for stalks within 0.13 m of the sensor, see lidar.py;
+    "blocks": the tiered tests in one Pallas kernel, lidar_blocks.py, not yet timed on a GPU),
     `n_sub` (physics substeps per 0.1 s), `solver_iterations` and `ls_iterations` (MJX's Newton-iteration
     and line-search caps per substep, robot.py; the wheeled robot only; ints >= 1).
     """
@@ -140,8 +141,8 @@ class CropRow(Env[CropRowState, CropRowParams]):
     def __init__(self, gt: bool = False, planar: bool = False, row_length: float = 120.0, window: int = 112,
                  lidar_mode: str = "tiered", n_sub: int = R.N_SUB, solver_iterations: int = M.SOLVER_ITERATIONS,
                  ls_iterations: int = M.LS_ITERATIONS):
-        if lidar_mode not in ("dense", "sparse", "tiered"):
-            raise ValueError(f"lidar_mode must be 'dense', 'sparse' or 'tiered', got {lidar_mode!r}")
+        if lidar_mode not in ("dense", "sparse", "tiered", "blocks"):
+            raise ValueError(f"lidar_mode must be 'dense', 'sparse', 'tiered' or 'blocks', got {lidar_mode!r}")
         # The LiDAR window must hold every stalk within its reach on either side at the densest field.
         min_window = math.ceil(2 * (L.RANGE_MAX + 0.1) * 9.0) + 2
         if not row_length > 0 or int(window) < min_window:
@@ -183,8 +184,8 @@ class CropRow(Env[CropRowState, CropRowParams]):
         origin, dirs = L.beam_rays(jnp.stack([x, y, z]), rot, jnp.asarray(M.LIDAR_MOUNT, jnp.float32),
                                    jnp.asarray(self._angles))
         cand = L.window(s.field, origin[0], self.window, L.RANGE_MAX + params.radius_max + 0.05)
-        near = L.window(s.field, origin[0], L.TIER_NEAR_WINDOW, L.TIER_NEAR_REACH) if self.lidar_mode == "tiered" \
-            else None
+        near = L.window(s.field, origin[0], L.TIER_NEAR_WINDOW, L.TIER_NEAR_REACH) \
+            if self.lidar_mode in ("tiered", "blocks") else None
         r = L.cast(origin, dirs, cand, mode=self.lidar_mode, angles=jnp.asarray(self._angles), rot=rot, near=near)
         if key is not None:
             r = L.add_noise(key, r, params.lidar_noise_std, params.lidar_dropout)
@@ -222,9 +223,9 @@ class CropRow(Env[CropRowState, CropRowParams]):
         if self.window < need:
             raise ValueError(f"croprow window ({self.window} stalks per row) must hold every stalk within the LiDAR's "
                              f"reach at density_max and radius_max: >= {need}; pass a larger window")
-        if self.lidar_mode == "tiered" and r_max > L.TIER_RADIUS_MAX:
-            raise ValueError(f"croprow lidar_mode 'tiered' is exact for stalk radii up to {L.TIER_RADIUS_MAX} m; "
-                             f"radius_max is {r_max} m: use lidar_mode 'sparse' or 'dense'")
+        if self.lidar_mode in ("tiered", "blocks") and r_max > L.TIER_RADIUS_MAX:
+            raise ValueError(f"croprow lidar_mode {self.lidar_mode!r} is exact for stalk radii up to "
+                             f"{L.TIER_RADIUS_MAX} m; radius_max is {r_max} m: use lidar_mode 'sparse' or 'dense'")
         x0_max = float(np.max(np.asarray(params.x0_max)))
         if not x0_max < self.row_length:
             raise ValueError(f"croprow x0_max ({x0_max} m) must be < row_length ({self.row_length} m): the episode "

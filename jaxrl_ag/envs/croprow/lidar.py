@@ -208,13 +208,14 @@ def cast(origin: jax.Array, dirs: jax.Array, cand: tuple[jax.Array, ...], rmax: 
     """Exact ranges (m) of rays from `origin` (3,) along `dirs` (R, 3) (units of |dir|) against candidate
     stalks `cand` = (cx, cy, r, h, valid) and the soil plane z = 0; misses and hits beyond `rmax` give
     `rmax`. Returns (R,) float32. `mode="sparse"` and `"tiered"` need the beam `angles` (R,) and the body
-    rotation `rot` (3, 3); `"tiered"` also the `near` candidates (`window(f, x, TIER_NEAR_WINDOW,
-    TIER_NEAR_REACH)`). `int_keys` picks the scatter-min's key type and `drop_misses` whether tests that
-    cannot change the result skip the scatter (same result either way; speed knobs, see `_scatter_min`)."""
-    if mode not in ("dense", "sparse", "tiered"):
-        raise ValueError(f"unknown lidar mode {mode!r}; valid: dense, sparse, tiered")
-    if mode == "tiered" and near is None:
-        raise ValueError("lidar mode 'tiered' needs the `near` candidates")
+    rotation `rot` (3, 3); `"tiered"` and `"blocks"` (the tiered tests in one Pallas kernel, lidar_blocks.py)
+    also the `near` candidates (`window(f, x, TIER_NEAR_WINDOW, TIER_NEAR_REACH)`). `int_keys` picks the
+    scatter-min's key type and `drop_misses` whether tests that cannot change the result skip the scatter
+    (same result either way; speed knobs, see `_scatter_min`)."""
+    if mode not in ("dense", "sparse", "tiered", "blocks"):
+        raise ValueError(f"unknown lidar mode {mode!r}; valid: dense, sparse, tiered, blocks")
+    if mode in ("tiered", "blocks") and near is None:
+        raise ValueError(f"lidar mode {mode!r} needs the `near` candidates")
     oz = origin[2]
     off = _offsets(cand, origin, rmax)
     dx, dy, dz = dirs[:, 0], dirs[:, 1], dirs[:, 2]
@@ -228,6 +229,11 @@ def cast(origin: jax.Array, dirs: jax.Array, cand: tuple[jax.Array, ...], rmax: 
         t = _hit_t(rx[None], rxe[None], ry[None], rye[None], cr[None], ch[None], oz,
                    dx[:, None], dy[:, None], dz[:, None], a[:, None], sa[:, None])
         t = jnp.where(skip[None], jnp.inf, t).min(1)
+    elif mode == "blocks":  # the tiered tests, fused into one Pallas kernel (lidar_blocks.py)
+        from jaxrl_ag.envs.croprow import lidar_blocks
+
+        t = lidar_blocks.tests_min(oz, (dx, dy, dz, a, sa), off, _offsets(near, origin, rmax), rot,
+                                   (TIER_FAR_WIDTH, sparse_width))
     else:
         beams = (dx, dy, dz, a, sa)
         if mode == "sparse":
