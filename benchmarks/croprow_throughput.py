@@ -201,8 +201,8 @@ def main(argv=None) -> int:
     ap.add_argument("--tag", default=None)
     ap.add_argument("--pid", action="store_true", help="also the PID references' completion over 100 fields")
     ap.add_argument("--jobs", default=None,
-                    help="only these jobs, a comma list of KIND:ENVS (e.g. env_batch:8192,lidar:32768), of the "
-                         "wheeled robot and the tiered LiDAR")
+                    help="only these jobs, a comma list of KIND:ENVS[:LIDAR_MODE] (e.g. env_batch:8192,"
+                         "lidar:32768:blocks; the mode defaults to tiered), of the wheeled robot")
     args = ap.parse_args(argv)
     dev = jax.devices()[0]
     tag = args.tag or re.sub(r"[^A-Za-z0-9]+", "_", getattr(dev, "device_kind", dev.platform)).strip("_")
@@ -216,7 +216,9 @@ def main(argv=None) -> int:
     else:
         # Most wanted first (the issue's goals), so that a session cut short still has them.
         steps = 20
-        jobs = [("lidar", "tiered", 8192), ("lidar_drop_misses", "tiered", 8192), ("lidar", "tiered", 32768),
+        jobs = [("lidar", "tiered", 8192), ("lidar", "blocks", 8192), ("lidar", "blocks", 32768),
+                ("env_batch", False, "blocks", 8192), ("env_batch", False, "blocks", 32768),
+                ("lidar_drop_misses", "tiered", 8192), ("lidar", "tiered", 32768),
                 ("env_batch", False, "tiered", 8192), ("env", False, "tiered", 8192),
                 ("env_batch", False, "tiered", 32768), ("env", False, "tiered", 32768),
                 ("env_batch", False, "tiered", 1024), ("env", False, "tiered", 1024),
@@ -233,12 +235,18 @@ def main(argv=None) -> int:
             jobs[1:1] = [("pid", True, False, 100, 3000), ("pid", False, False, 100, 3000),
                          ("pid", True, True, 100, 3000), ("pid", False, True, 100, 3000)]
     if args.jobs:
-        wanted = {tuple(j.split(":")) for j in args.jobs.split(",") if j}
-        def picked(j):
+        wanted = set()
+        for spec in filter(None, args.jobs.split(",")):
+            kind, n, *mode = spec.split(":")
+            wanted.add((kind, n, mode[0] if mode else "tiered"))
+
+        def key(j):  # (kind, envs, LiDAR mode) of a wheeled-robot job; None for the planar ones and the PIDs
             if j[0].startswith("env"):
-                return not j[1] and j[2] == "tiered"  # (kind, planar, mode, n)
-            return j[0] == "mjx_ray" and not j[1] or j[0].startswith("lidar") and j[1] == "tiered"
-        jobs = [j for j in jobs if (j[0], str(j[-1])) in wanted and picked(j)]
+                return None if j[1] else (j[0], str(j[3]), j[2])  # (kind, planar, mode, n)
+            if j[0] == "mjx_ray":
+                return None if j[1] else (j[0], str(j[2]), "tiered")
+            return (j[0], str(j[2]), j[1]) if j[0] in LIDAR_KNOBS else None
+        jobs = [j for j in jobs if key(j) in wanted]
     args.out.mkdir(parents=True, exist_ok=True)
     res = {"device": str(dev.device_kind if hasattr(dev, "device_kind") else dev), "jax": jax.__version__,
            "env": [], "lidar": [], "mjx_ray_env": [], "pid": []}
