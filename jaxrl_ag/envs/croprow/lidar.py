@@ -129,15 +129,16 @@ def _prod(a, b):
     return ah * bh + ((ah * bl + al * bh) + al * bl)
 
 
-def _hit_t(rx, rxe, ry, rye, cr, ch, ox_z, dx, dy, dz, a, sa):
+def _hit_t(rx, rxe, ry, rye, cr, ch, ox_z, dx, dy, dz, a, sa, sqrt=jnp.sqrt, div=jnp.divide):
     """Ray parameter of the entry into a vertical cylinder (radius cr, z in [0, ch]) or +inf (broadcasts).
-    `a` = dx^2 + dy^2 and `sa` = sqrt(a) per beam. Every sum of products is FMA-invariant (see `_bar`)."""
+    `a` = dx^2 + dy^2 and `sa` = sqrt(a) per beam. Every sum of products is FMA-invariant (see `_bar`).
+    `sqrt` and `div` must round correctly (IEEE); a Triton kernel passes its own (lidar_blocks.py)."""
     cross = _cross(rx, rxe, ry, rye, dx, dy)
     ac = jnp.abs(cross)
     p = _prod(sa, cr)
     q = (p - ac) * (p + ac)  # = a r^2 - cross^2 = discriminant, well conditioned
     b = _prod(rx, dx) + _prod(ry, dy)
-    t = (b - jnp.sqrt(jnp.maximum(q, 0.0))) / jnp.maximum(a, 1e-30)
+    t = div(b - sqrt(jnp.maximum(q, 0.0)), jnp.maximum(a, 1e-30))
     tz = t * dz  # compared, never added to: z = ox_z + t dz in [0, ch]
     ok = (q >= 0) & (t > 0) & (tz >= -ox_z) & (tz <= ch - ox_z) & (a > 0)
     return jnp.where(ok, t, jnp.inf)

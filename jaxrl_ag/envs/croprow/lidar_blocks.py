@@ -51,7 +51,24 @@ def _runs(off: tuple[jax.Array, ...], rot: jax.Array, width: int, n: int) -> lis
     return [f[order] for f in off[:6]] + [k0, lo, hi]
 
 
-def _kernel(widths: tuple[int, int], n: int, oz_ref, dx_ref, dy_ref, dz_ref, a_ref, sa_ref, *refs):
+def _ieee(asm: str, *args: jax.Array) -> jax.Array:
+    """A correctly rounded f32 op as inline PTX: Triton's own f32 division is `div.full` (2 ulp) and
+    libdevice's sqrt may take the approximate path, where XLA and `mj_ray` round correctly."""
+    (out,) = plt.elementwise_inline_asm(asm, args=args, constraints="=f," + ",".join("f" * len(args)), pack=1,
+                                        result_shape_dtypes=[jax.ShapeDtypeStruct(args[0].shape, jnp.float32)])
+    return out
+
+
+def _sqrt_rn(x):
+    return _ieee("sqrt.rn.f32 $0, $1;", x)
+
+
+def _div_rn(x, y):
+    x, y = jnp.broadcast_arrays(x, y)
+    return _ieee("div.rn.f32 $0, $1, $2;", x, y)
+
+
+def _kernel(widths: tuple[int, int], n: int, compiled: bool, oz_ref, dx_ref, dy_ref, dz_ref, a_ref, sa_ref, *refs):
     *tiers, out_ref = refs
     m = pl.program_id(0)
     k = m * BLOCK + jnp.arange(BLOCK, dtype=jnp.int32)
@@ -75,7 +92,8 @@ def _kernel(widths: tuple[int, int], n: int, oz_ref, dx_ref, dy_ref, dz_ref, a_r
             rx, rxe, ry, rye, cr, ch = (load(r, 0.0) for r in (rx_r, rxe_r, ry_r, rye_r, r_r, h_r))
             offset = k[None, :] - load(k0_r, _SKIPPED)
             covered = valid[:, None] & (offset >= -(width // 2)) & (offset <= width - width // 2 - 1)
-            t = L._hit_t(rx, rxe, ry, rye, cr, ch, oz, dx, dy, dz, a, sa)
+            exact = dict(sqrt=_sqrt_rn, div=_div_rn) if compiled else {}  # interpret mode: XLA's own ops
+            t = L._hit_t(rx, rxe, ry, rye, cr, ch, oz, dx, dy, dz, a, sa, **exact)
             return jnp.minimum(best, jnp.where(covered, t, jnp.inf).min(axis=0))
 
         best = jax.lax.fori_loop(0, (hi - lo + CHUNK - 1) // CHUNK, step, best)
@@ -91,6 +109,7 @@ def tests_min(oz: jax.Array, beams: tuple[jax.Array, ...], far: tuple[jax.Array,
     n = beams[0].shape[0]
     args = [oz[None], *beams, *_runs(far, rot, widths[0], n), *_runs(near, rot, widths[1], n)]
     interpret = jax.default_backend() != "gpu" if interpret is None else interpret
-    return pl.pallas_call(lambda *refs: _kernel(widths, n, *refs), out_shape=jax.ShapeDtypeStruct((n,), jnp.float32),
+    return pl.pallas_call(lambda *refs: _kernel(widths, n, not interpret, *refs),
+                          out_shape=jax.ShapeDtypeStruct((n,), jnp.float32),
                           grid=(-(-n // BLOCK),), interpret=interpret,
                           compiler_params=plt.CompilerParams(num_warps=4, num_stages=1))(*args)
