@@ -31,11 +31,12 @@ import time
 import jax
 import numpy as np
 import optax
+from flax import linen as nn
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
 from jaxrl_ag.algos import dqn, get, pg  # noqa: E402
-from jaxrl_ag.algos.common import optim  # noqa: E402
+from jaxrl_ag.algos.common import networks, optim  # noqa: E402
 from jaxrl_ag.algos.common.evaluate import evaluate  # noqa: E402
 from jaxrl_ag.algos.common.loop import COMPILER_OPTIONS  # noqa: E402
 from jaxrl_ag.core.registry import make  # noqa: E402
@@ -51,6 +52,8 @@ DEFAULTS = {
 SWEEP = {
     "dqn-unflat": ("dqn", dqn.Config()),  # the optimiser chain per parameter leaf (_per_leaf_adam)
     "ppo-unflat": ("ppo", pg.PPOConfig()),
+    "ppo-normal-init": ("ppo", pg.PPOConfig()),  # truncated-normal init, no QR in the program (_scaled_normal_dense)
+    "dqn-normal-init": ("dqn", dqn.Config()),
     # the PPO defaults before the fifth session
     "ppo-32x64-512k": ("ppo", pg.PPOConfig(num_envs=32, num_steps=64, total_steps=512_000, learning_rate=3e-3)),
     "dqn-rejax-lr": ("dqn", dqn.Config(lr_anneal=False, learning_rate=1e-3, eps_fraction=0.5)),  # rejax exactly
@@ -117,17 +120,26 @@ def _per_leaf_adam(max_grad_norm: float, eps: float = 1e-8):
     return optax.chain(optax.clip_by_global_norm(max_grad_norm), optax.scale_by_adam(eps=eps))
 
 
+def _scaled_normal_dense(features: int, scale: float = np.sqrt(2)):
+    """networks._dense with a truncated-normal fan-in init of the same gain instead of the orthogonal one
+    (whose QR decomposition is compiled into every training program)."""
+    return nn.Dense(features, kernel_init=nn.initializers.variance_scaling(scale**2, "fan_in", "truncated_normal"),
+                    bias_init=nn.initializers.zeros)
+
+
 def run_ours(name: str, algo: str, cfg, seeds: int, eval_episodes: int, xla: str = "library") -> dict:
     spec = get(algo)
     make_train, make_act = spec.make_train, spec.make_act
     keys = jax.random.split(jax.random.key(0), seeds)
-    flat = optim.clipped_adam
+    flat, dense = optim.clipped_adam, networks._dense
     if name.endswith("-unflat"):  # variants that measure what the flat optimiser buys
         optim.clipped_adam = _per_leaf_adam
+    if name.endswith("-normal-init"):  # and what the orthogonal init's QR costs to compile
+        networks._dense = _scaled_normal_dense
     try:
         result, lower_s, compile_s, run_s = compile_and_run(make_train(cfg), keys, xla)
     finally:
-        optim.clipped_adam = flat
+        optim.clipped_adam, networks._dense = flat, dense
     final = np.asarray(result.eval.returns).mean(axis=1)
 
     env, env_params = make(cfg.env, **cfg.env_params)
