@@ -163,15 +163,20 @@ def _offsets(cand: tuple[jax.Array, ...], origin: jax.Array, rmax: float) -> tup
     return rx, rxe, ry, rye, cr, ch, (jnp.abs(rx) > rmax + cr + 0.01) | ~cv
 
 
+def bearing_beam(off: tuple[jax.Array, ...], rot: jax.Array) -> jax.Array:
+    """Index of the beam nearest each candidate's bearing in the body frame (may lie outside [0, R)), (C,)."""
+    rx, rxe, ry, rye = off[:4]
+    px, py = rx + rxe, ry + rye
+    b1, b2, b3, b4 = _bar(rot[0, 0] * px, rot[1, 0] * py, rot[0, 1] * px, rot[1, 1] * py)
+    bx, by = b1 + b2, b3 + b4
+    return jnp.round((jnp.arctan2(by, bx) - ANGLE_MIN) / ANGLE_STEP).astype(jnp.int32)
+
+
 def _beam_tests(off, oz, rot, width: int, n: int, beams) -> tuple[jax.Array, jax.Array]:
     """For each candidate, the `width` beams around its bearing: (beam indices, entry t or +inf), (C, width)."""
     rx, rxe, ry, rye, cr, ch, skip = off
     dx, dy, dz, a, sa = beams
-    # bearing of each stalk in the body frame -> nearest beam index
-    px, py = rx + rxe, ry + rye
-    b1, b2, b3, b4 = _bar(rot[0, 0] * px, rot[1, 0] * py, rot[0, 1] * px, rot[1, 1] * py)
-    bx, by = b1 + b2, b3 + b4
-    k0 = jnp.round((jnp.arctan2(by, bx) - ANGLE_MIN) / ANGLE_STEP).astype(jnp.int32)
+    k0 = bearing_beam(off, rot)
     k = k0[:, None] + jnp.arange(-(width // 2), width - width // 2)[None, :]
     inb = (k >= 0) & (k < n)
     kc = jnp.clip(k, 0, n - 1)

@@ -31,18 +31,10 @@ CHUNK = 32  # candidates per inner step
 _SKIPPED = 1 << 20  # bearing index of a candidate that cannot be hit: sorts last, meets no block
 
 
-def bearing_index(off: tuple[jax.Array, ...], rot: jax.Array) -> jax.Array:
-    """Nearest beam index of each candidate's bearing in the body frame, `_SKIPPED` where it cannot be hit."""
-    rx, rxe, ry, rye, _, _, skip = off
-    px, py = rx + rxe, ry + rye
-    b1, b2, b3, b4 = L._bar(rot[0, 0] * px, rot[1, 0] * py, rot[0, 1] * px, rot[1, 1] * py)
-    k0 = jnp.round((jnp.arctan2(b3 + b4, b1 + b2) - L.ANGLE_MIN) / L.ANGLE_STEP).astype(jnp.int32)
-    return jnp.where(skip, _SKIPPED, k0)
-
-
 def _runs(off: tuple[jax.Array, ...], rot: jax.Array, width: int, n: int) -> list[jax.Array]:
-    """The tier's candidate fields (rx, rxe, ry, rye, r, h) and k0, sorted by k0, then each block's [lo, hi)."""
-    k0 = bearing_index(off, rot)
+    """The tier's candidate fields (rx, rxe, ry, rye, r, h) and bearing beam k0 (`lidar.bearing_beam`, the
+    tiered kernel's; `_SKIPPED` where the candidate cannot be hit), sorted by k0, then each block's [lo, hi)."""
+    k0 = jnp.where(off[6], _SKIPPED, L.bearing_beam(off, rot))
     order = jnp.argsort(k0)
     k0 = k0[order]
     start = jnp.arange(0, n, BLOCK, dtype=jnp.int32)
