@@ -13,18 +13,20 @@ from __future__ import annotations
 import argparse
 import os
 import re
+import sys
 import time
 
 import jax
 import numpy as np
 
-from jaxrl_ag.envs.croprow import lidar as L
-from jaxrl_ag.envs.croprow.env import CropRow
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
+
+from benchmarks.throughput_profile import computations, kernel_ops  # noqa: E402
+from jaxrl_ag.envs.croprow import lidar as L  # noqa: E402
+from jaxrl_ag.envs.croprow.env import CropRow  # noqa: E402
 
 _DTYPE_BYTES = {"f32": 4, "s32": 4, "u32": 4, "pred": 1, "f16": 2, "bf16": 2, "s8": 1, "u8": 1, "f64": 8,
                 "s64": 8, "u64": 8}
-_OP = re.compile(r"^\s*(?:ROOT\s+)?%?\S+\s*=\s*(.+?)\s+(fusion|custom-call|copy|sort|scatter|gather|"
-                 r"dynamic-slice|dynamic-update-slice|reduce|transpose|while|conditional|concatenate)\(")
 
 
 def shape_bytes(shapes: str) -> int:
@@ -38,14 +40,7 @@ def shape_bytes(shapes: str) -> int:
 
 def entry_kernels(hlo: str) -> list[tuple[str, str, int]]:
     """(op, output shapes, output bytes) of each kernel-launching instruction of the ENTRY computation."""
-    entry = re.search(r"^ENTRY .*?^}", hlo, flags=re.M | re.S)
-    out = []
-    for line in (entry.group(0) if entry else "").splitlines():
-        m = _OP.match(line)
-        if m:
-            kind = re.search(r"kind=(\w+)", line)
-            out.append((m.group(2) + ("/" + kind.group(1) if kind else ""), m.group(1)[:90], shape_bytes(m.group(1))))
-    return out
+    return [(op, shape[:90], shape_bytes(shape)) for op, shape, _ in kernel_ops(computations(hlo).get("ENTRY", ""))]
 
 
 def main(argv=None) -> int:

@@ -28,27 +28,50 @@ def impls() -> dict[str, T.EnvFns]:
     return {"ours": T.jaxrl_fns("cartpole"), "gymnax": T.gymnax_fns("CartPole-v1")}
 
 
-def while_bodies(hlo: str) -> dict[str, list[str]]:
-    """Kernel-launching instructions of every while-loop body in optimised HLO text: {body name: kernels}."""
+# A kernel-level instruction of optimised HLO text: its output shape(s) (group 1) and op (group 2). Inside a
+# fusion's own computation the same ops are not kernels: read only the computations that are not fused.
+KERNEL_OP = re.compile(r"^\s*(?:ROOT\s+)?%?\S+\s*=\s*(.+?)\s+(fusion|custom-call|copy|sort|rng-bit-generator|"
+                       r"scatter|gather|dynamic-slice|dynamic-update-slice|reduce|transpose|while|conditional|"
+                       r"concatenate)\(")
+
+
+def computations(hlo: str) -> dict[str, str]:
+    """{name: text} of every computation in optimised HLO text; the entry computation is also under "ENTRY"."""
     comps = {}
     for chunk in re.split(r"\n(?=\S)", hlo):
-        m = re.match(r"^(?:ENTRY\s+)?(%?[\w.\-]+)", chunk)
+        m = re.match(r"^(ENTRY\s+)?(%?[\w.\-]+)", chunk)
         if m:
-            comps[m.group(1).lstrip("%")] = chunk
-    names = re.findall(r"body=%?([\w.\-]+)", hlo)
-    out = {}
-    for name in dict.fromkeys(names):
-        kernels = []
-        for line in comps.get(name, "").splitlines():
-            m = re.search(r"=\s*(\S+)\s+(fusion|custom-call|copy|sort|rng-bit-generator|scatter|gather|"
-                          r"dynamic-slice|dynamic-update-slice|reduce|transpose|while|conditional)\(", line)
-            if m:
-                kind = re.search(r"kind=(\w+)", line)
-                calls = re.search(r"calls=%?([\w.\-]+)", line)
-                kernels.append(f"{m.group(2)}{'/' + kind.group(1) if kind else ''} -> {m.group(1)[:70]}"
-                               f"{' ' + calls.group(1) if calls else ''}")
-        out[name] = kernels
+            comps[m.group(2).lstrip("%")] = chunk
+            if m.group(1):
+                comps["ENTRY"] = chunk
+    return comps
+
+
+def fused_computations(hlo: str) -> set[str]:
+    """Names of the computations that fusion instructions call (their ops run inside one kernel)."""
+    return set(re.findall(r"\sfusion\(.*?calls=%?([\w.\-]+)", hlo))
+
+
+def kernel_ops(text: str) -> list[tuple[str, str, str]]:
+    """(op, e.g. "fusion/kLoop"; output shape(s); called computation or "") of each kernel-level instruction of
+    one (unfused) computation's text."""
+    out = []
+    for line in text.splitlines():
+        m = KERNEL_OP.match(line)
+        if m:
+            kind = re.search(r"kind=(\w+)", line)
+            calls = re.search(r"calls=%?([\w.\-]+)", line)
+            op = m.group(2) + ("/" + kind.group(1) if kind else "")
+            out.append((op, m.group(1), calls.group(1) if calls else ""))
     return out
+
+
+def while_bodies(hlo: str) -> dict[str, list[str]]:
+    """Kernel-launching instructions of every while-loop body in optimised HLO text: {body name: kernels}."""
+    comps = computations(hlo)
+    return {name: [f"{op} -> {shape[:70]}{' ' + calls if calls else ''}"
+                   for op, shape, calls in kernel_ops(comps.get(name, ""))]
+            for name in dict.fromkeys(re.findall(r"body=%?([\w.\-]+)", hlo))}
 
 
 def main() -> None:

@@ -22,12 +22,9 @@ import jax
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
-from benchmarks.throughput_profile import while_bodies  # noqa: E402
+from benchmarks.throughput_profile import computations, fused_computations, kernel_ops, while_bodies  # noqa: E402
 from jaxrl_ag.algos import get  # noqa: E402
 from jaxrl_ag.algos.common.loop import COMPILER_OPTIONS  # noqa: E402
-
-_KERNEL = re.compile(r"=\s*\S+\s+(fusion|custom-call|copy|sort|scatter|gather|dynamic-slice|dynamic-update-slice|"
-                     r"reduce|transpose|rng-bit-generator)\(")
 
 
 def stats(algo: str, seeds: int, dump: str | None) -> None:
@@ -42,7 +39,10 @@ def stats(algo: str, seeds: int, dump: str | None) -> None:
     compiled = lowered.compile(compiler_options=COMPILER_OPTIONS)
     compile_s = time.perf_counter() - t
     hlo = compiled.as_text()
-    kinds = collections.Counter(m.group(1) for m in _KERNEL.finditer(hlo))
+    fused = fused_computations(hlo)
+    kinds = collections.Counter(op.split("/")[0] for name, text in computations(hlo).items()
+                                if name != "ENTRY" and name not in fused for op, _, _ in kernel_ops(text)
+                                if op not in ("while", "conditional"))
     print(f"## {algo}: trace {trace_s:.2f} s, XLA compile {compile_s:.2f} s; {n_stablehlo} StableHLO ops; "
           f"optimised module kernels {dict(kinds)}", flush=True)
     for body, ks in while_bodies(hlo).items():
