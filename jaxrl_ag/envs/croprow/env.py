@@ -141,8 +141,8 @@ class CropRow(Env[CropRowState, CropRowParams]):
     def __init__(self, gt: bool = False, planar: bool = False, row_length: float = 120.0, window: int = 112,
                  lidar_mode: str = "tiered", n_sub: int = R.N_SUB, solver_iterations: int = M.SOLVER_ITERATIONS,
                  ls_iterations: int = M.LS_ITERATIONS):
-        if lidar_mode not in ("dense", "sparse", "tiered", "blocks"):
-            raise ValueError(f"lidar_mode must be 'dense', 'sparse', 'tiered' or 'blocks', got {lidar_mode!r}")
+        if lidar_mode not in L.MODES:
+            raise ValueError(f"lidar_mode must be one of {L.MODES}, got {lidar_mode!r}")
         # The LiDAR window must hold every stalk within its reach on either side at the densest field.
         min_window = math.ceil(2 * (L.RANGE_MAX + 0.1) * 9.0) + 2
         if not row_length > 0 or int(window) < min_window:
@@ -185,7 +185,7 @@ class CropRow(Env[CropRowState, CropRowParams]):
                                    jnp.asarray(self._angles))
         cand = L.window(s.field, origin[0], self.window, L.RANGE_MAX + params.radius_max + 0.05)
         near = L.window(s.field, origin[0], L.TIER_NEAR_WINDOW, L.TIER_NEAR_REACH) \
-            if self.lidar_mode in ("tiered", "blocks") else None
+            if self.lidar_mode in L.TIERED_MODES else None
         r = L.cast(origin, dirs, cand, mode=self.lidar_mode, angles=jnp.asarray(self._angles), rot=rot, near=near)
         if key is not None:
             r = L.add_noise(key, r, params.lidar_noise_std, params.lidar_dropout)
@@ -223,7 +223,7 @@ class CropRow(Env[CropRowState, CropRowParams]):
         if self.window < need:
             raise ValueError(f"croprow window ({self.window} stalks per row) must hold every stalk within the LiDAR's "
                              f"reach at density_max and radius_max: >= {need}; pass a larger window")
-        if self.lidar_mode in ("tiered", "blocks") and r_max > L.TIER_RADIUS_MAX:
+        if self.lidar_mode in L.TIERED_MODES and r_max > L.TIER_RADIUS_MAX:
             raise ValueError(f"croprow lidar_mode {self.lidar_mode!r} is exact for stalk radii up to "
                              f"{L.TIER_RADIUS_MAX} m; radius_max is {r_max} m: use lidar_mode 'sparse' or 'dense'")
         x0_max = float(np.max(np.asarray(params.x0_max)))

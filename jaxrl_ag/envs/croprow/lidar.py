@@ -55,6 +55,8 @@ TIER_RADIUS_MAX = 0.018  # m, the largest stalk radius the far tier is exact for
 # Stalks per row within +-TIER_NEAR_REACH: field.py puts stalk i at (i + 0.5 + u_i) / density, |u_i| < 1/2,
 # so an interval of length l holds fewer than density * l + 2 of them: at most 19 for l = 2 m, 9 plants/m.
 TIER_NEAR_WINDOW = 20
+MODES = ("dense", "sparse", "tiered", "blocks")  # `cast`'s kernels (see the module docstring and lidar_blocks.py)
+TIERED_MODES = ("tiered", "blocks")  # the ones that test the two tiers (they need the `near` candidates)
 
 
 def beam_angles(n_beams: int = N_BEAMS) -> np.ndarray:
@@ -218,9 +220,9 @@ def cast(origin: jax.Array, dirs: jax.Array, cand: tuple[jax.Array, ...], rmax: 
     also the `near` candidates (`window(f, x, TIER_NEAR_WINDOW, TIER_NEAR_REACH)`). `int_keys` picks the
     scatter-min's key type and `drop_misses` whether tests that cannot change the result skip the scatter
     (same result either way; speed knobs, see `_scatter_min`)."""
-    if mode not in ("dense", "sparse", "tiered", "blocks"):
-        raise ValueError(f"unknown lidar mode {mode!r}; valid: dense, sparse, tiered, blocks")
-    if mode in ("tiered", "blocks") and near is None:
+    if mode not in MODES:
+        raise ValueError(f"unknown lidar mode {mode!r}; valid: {', '.join(MODES)}")
+    if mode in TIERED_MODES and near is None:
         raise ValueError(f"lidar mode {mode!r} needs the `near` candidates")
     oz = origin[2]
     off = _offsets(cand, origin, rmax)

@@ -60,35 +60,39 @@ def _div_rn(x, y):
     return _ieee("div.rn.f32 $0, $1, $2;", x, y)
 
 
+def _tier_min(best, refs, width: int, m, k, beams, oz, exact: dict) -> jax.Array:
+    """`best` (BLOCK,) lowered by the tests of one tier's candidates run [lo, hi) of block `m`."""
+    rx_r, rxe_r, ry_r, rye_r, r_r, h_r, k0_r, lo_r, hi_r = refs
+    dx, dy, dz, a, sa = beams
+    lo, hi = lo_r[m], hi_r[m]
+
+    def step(i, best):
+        first = lo + i * CHUNK
+        valid = first + jnp.arange(CHUNK, dtype=jnp.int32) < hi
+
+        def load(r, other):
+            return plt.load(r.at[pl.ds(first, CHUNK)], mask=valid, other=other)[:, None]
+
+        rx, rxe, ry, rye, cr, ch = (load(r, 0.0) for r in (rx_r, rxe_r, ry_r, rye_r, r_r, h_r))
+        offset = k[None, :] - load(k0_r, _SKIPPED)
+        covered = valid[:, None] & (offset >= -(width // 2)) & (offset <= width - width // 2 - 1)
+        t = L._hit_t(rx, rxe, ry, rye, cr, ch, oz, dx, dy, dz, a, sa, **exact)
+        return jnp.minimum(best, jnp.where(covered, t, jnp.inf).min(axis=0))
+
+    return jax.lax.fori_loop(0, (hi - lo + CHUNK - 1) // CHUNK, step, best)
+
+
 def _kernel(widths: tuple[int, int], n: int, compiled: bool, oz_ref, dx_ref, dy_ref, dz_ref, a_ref, sa_ref, *refs):
     *tiers, out_ref = refs
     m = pl.program_id(0)
     k = m * BLOCK + jnp.arange(BLOCK, dtype=jnp.int32)
     in_scan = k < n
-    dx, dy, dz, a, sa = (plt.load(r.at[pl.ds(m * BLOCK, BLOCK)], mask=in_scan, other=0.0)[None, :]
-                         for r in (dx_ref, dy_ref, dz_ref, a_ref, sa_ref))
-    oz = oz_ref[0]
+    beams = tuple(plt.load(r.at[pl.ds(m * BLOCK, BLOCK)], mask=in_scan, other=0.0)[None, :]
+                  for r in (dx_ref, dy_ref, dz_ref, a_ref, sa_ref))
+    exact = dict(sqrt=_sqrt_rn, div=_div_rn) if compiled else {}  # interpret mode: XLA's own ops
     best = jnp.full((BLOCK,), jnp.inf, jnp.float32)
     for tier, width in zip((tiers[:9], tiers[9:]), widths, strict=True):
-        rx_r, rxe_r, ry_r, rye_r, r_r, h_r, k0_r, lo_r, hi_r = tier
-        lo, hi = lo_r[m], hi_r[m]
-
-        def step(i, best, rx_r=rx_r, rxe_r=rxe_r, ry_r=ry_r, rye_r=rye_r, r_r=r_r, h_r=h_r, k0_r=k0_r, lo=lo,
-                 hi=hi, width=width):
-            first = lo + i * CHUNK
-            valid = first + jnp.arange(CHUNK, dtype=jnp.int32) < hi
-
-            def load(r, other):
-                return plt.load(r.at[pl.ds(first, CHUNK)], mask=valid, other=other)[:, None]
-
-            rx, rxe, ry, rye, cr, ch = (load(r, 0.0) for r in (rx_r, rxe_r, ry_r, rye_r, r_r, h_r))
-            offset = k[None, :] - load(k0_r, _SKIPPED)
-            covered = valid[:, None] & (offset >= -(width // 2)) & (offset <= width - width // 2 - 1)
-            exact = dict(sqrt=_sqrt_rn, div=_div_rn) if compiled else {}  # interpret mode: XLA's own ops
-            t = L._hit_t(rx, rxe, ry, rye, cr, ch, oz, dx, dy, dz, a, sa, **exact)
-            return jnp.minimum(best, jnp.where(covered, t, jnp.inf).min(axis=0))
-
-        best = jax.lax.fori_loop(0, (hi - lo + CHUNK - 1) // CHUNK, step, best)
+        best = _tier_min(best, tier, width, m, k, beams, oz_ref[0], exact)
     plt.store(out_ref.at[pl.ds(m * BLOCK, BLOCK)], best, mask=in_scan)
 
 
