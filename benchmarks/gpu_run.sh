@@ -78,7 +78,11 @@ lidar-blocks() {  # the Pallas "blocks" LiDAR on the GPU: its mj_ray test, then 
     --jobs lidar:8192,lidar:8192:blocks,lidar:32768:blocks,env_batch:8192,env_batch:8192:blocks,env_batch:32768:blocks
 }
 lidar-hlo() {  # the LiDAR scan's kernels, output sizes and time (issue 3: which per-test arrays hit memory)
-  step 90 python3 benchmarks/lidar_hlo.py --n-envs 8192 --dump "$RES/hlo"
+  step 90 python3 benchmarks/lidar_hlo.py --n-envs 8192 --lidar ${LIDAR_HLO_MODE:-tiered} --dump "$RES/hlo"
+}
+lidar-blocks-sweep() {  # the blocks kernel's launch shapes beside tiered, each checked against it (issue 3)
+  step ${SWEEP_LIMIT:-150} python3 benchmarks/lidar_blocks_sweep.py --n-envs ${SWEEP_ENVS:-8192} --out "$RES" \
+    ${SWEEP_SHAPES:+--shapes $SWEEP_SHAPES}
 }
 training-hlo() { step 90 python3 benchmarks/training_hlo.py --algos ppo,dqn --dump "$RES/hlo"; }
 cartpole-table() { step 150 python3 benchmarks/cartpole_table.py --out "$RES" --tag "$TAG" --overwrite; }

@@ -28,6 +28,7 @@ from jaxrl_ag.envs.croprow import lidar as L
 
 BLOCK = 16  # beams per kernel program
 CHUNK = 32  # candidates per inner step
+NUM_WARPS = 4  # warps per program (BLOCK x CHUNK tests per inner step)
 _SKIPPED = 1 << 20  # bearing index of a candidate that cannot be hit: sorts last, meets no block
 
 
@@ -108,4 +109,4 @@ def tests_min(oz: jax.Array, beams: tuple[jax.Array, ...], far: tuple[jax.Array,
     return pl.pallas_call(lambda *refs: _kernel(widths, n, not interpret, *refs),
                           out_shape=jax.ShapeDtypeStruct((n,), jnp.float32),
                           grid=(-(-n // BLOCK),), interpret=interpret,
-                          compiler_params=plt.CompilerParams(num_warps=4, num_stages=1))(*args)
+                          compiler_params=plt.CompilerParams(num_warps=NUM_WARPS, num_stages=1))(*args)

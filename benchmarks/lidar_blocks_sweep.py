@@ -1,0 +1,87 @@
+"""The Pallas "blocks" LiDAR kernel's launch shape on a GPU: beams per program, candidates per inner step and
+warps, each timed beside the tiered XLA kernel on the same batch of crop-row states, and each checked against
+it (identical hit/miss, max range difference). Issue 3's goal is 1e10 beams/s.
+
+    python benchmarks/lidar_blocks_sweep.py --n-envs 8192 --shapes 16:32:4,32:32:4,16:16:2 --out /tmp/res
+    python benchmarks/lidar_blocks_sweep.py --n-envs 2 --shapes 16:32:4 --repeats 1     # CPU (interpret mode)
+
+A shape is BLOCK:CHUNK:WARPS (lidar_blocks.py's module constants, read when the scan is traced).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
+
+from jaxrl_ag.envs.croprow import lidar as L  # noqa: E402
+from jaxrl_ag.envs.croprow import lidar_blocks as LB  # noqa: E402
+from jaxrl_ag.envs.croprow.env import CropRow  # noqa: E402
+
+
+def timed_scan(mode: str, states, repeats: int) -> tuple[np.ndarray, float, float]:
+    """(ranges, best ms per batch of scans, compile s) of `jit(vmap(env.scan))` with this LiDAR mode."""
+    env = CropRow(planar=True, lidar_mode=mode)
+    p = env.default_params
+    t0 = time.perf_counter()
+    scan = jax.jit(jax.vmap(lambda s: env.scan(s, p))).lower(states).compile()
+    compile_s = time.perf_counter() - t0
+    out = jax.block_until_ready(scan(states))
+    best = float("inf")
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(scan(states))
+        best = min(best, time.perf_counter() - t0)
+    return np.asarray(out), 1e3 * best, compile_s
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--n-envs", type=int, default=8192)
+    ap.add_argument("--shapes", default="16:32:4,16:16:4,32:32:4,32:16:4,16:32:2,64:16:4,8:32:2")
+    ap.add_argument("--repeats", type=int, default=10)
+    ap.add_argument("--out", type=Path, default=None)
+    args = ap.parse_args(argv)
+    env = CropRow(planar=True)
+    _, states = jax.jit(jax.vmap(env.reset, in_axes=(0, None)))(
+        jax.random.split(jax.random.key(0), args.n_envs), env.default_params)
+    dev = jax.devices()[0]
+    res = {"device": getattr(dev, "device_kind", dev.platform), "n_envs": args.n_envs, "rows": []}
+    ref, ms, cs = timed_scan("tiered", states, args.repeats)
+    res["rows"].append({"mode": "tiered", "scan_ms": ms, "compile_s": cs,
+                        "rays_per_s": args.n_envs * L.N_BEAMS / (ms / 1e3)})
+    print(res["rows"][-1], flush=True)
+    ref_hit = ref < L.RANGE_MAX  # env.scan returns ranges in m: a miss is exactly RANGE_MAX
+    defaults = (LB.BLOCK, LB.CHUNK, LB.NUM_WARPS)
+    for spec in filter(None, args.shapes.split(",")):
+        block, chunk, warps = (int(v) for v in spec.split(":"))
+        LB.BLOCK, LB.CHUNK, LB.NUM_WARPS = block, chunk, warps
+        try:
+            out, ms, cs = timed_scan("blocks", states, args.repeats)
+            row = {"mode": "blocks", "block": block, "chunk": chunk, "warps": warps, "scan_ms": ms, "compile_s": cs,
+                   "rays_per_s": args.n_envs * L.N_BEAMS / (ms / 1e3),
+                   "hit_miss_mismatches": int(((out < L.RANGE_MAX) != ref_hit).sum()),
+                   "max_range_diff_m": float(np.abs(out - ref).max())}
+        except Exception as e:  # noqa: BLE001 - a shape Triton rejects is a result of the sweep
+            row = {"mode": "blocks", "block": block, "chunk": chunk, "warps": warps, "error": repr(e)[:400]}
+        finally:
+            LB.BLOCK, LB.CHUNK, LB.NUM_WARPS = defaults
+        res["rows"].append(row)
+        print(row, flush=True)
+        if args.out:
+            args.out.mkdir(parents=True, exist_ok=True)
+            (args.out / f"lidar_blocks_sweep_{res['device'].replace(' ', '_')}.json").write_text(
+                json.dumps(res, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
