@@ -186,7 +186,10 @@ def test_blocks_lidar_kernel_matches_mj_ray_and_dense():
 
 def test_blocks_lidar_kernel_lowers_for_cuda_to_triton():
     """The "blocks" kernel's CUDA lowering (the Pallas -> Triton step, which needs no GPU) builds, batched the
-    way the env batches it (vmap adds the grid axis), into one Triton kernel call."""
+    way the env batches it (vmap adds the grid axis), into one Triton kernel call. jax >= 0.11 asks the device
+    for its GPU model while lowering, so the lowering targets an abstract H100 (jax's AOT mechanism)."""
+    from jax._src import mesh as mesh_lib
+
     from jaxrl_ag.envs.croprow import lidar_blocks
 
     def zeros(shape, dtype=jnp.float32):
@@ -198,7 +201,9 @@ def test_blocks_lidar_kernel_lowers_for_cuda_to_triton():
     scan = jax.vmap(lambda oz, beams, far, near, rot: lidar_blocks.tests_min(oz, beams, far, near, rot, (16, 64),
                                                                               interpret=False))
     args = (zeros(()), tuple(zeros((L.N_BEAMS,)) for _ in range(5)), tier(448), tier(80), zeros((3, 3)))
-    text = jax.jit(scan).trace(*args).lower(lowering_platforms=("cuda",)).as_text()
+    h100 = mesh_lib.AbstractDevice(device_kind="NVIDIA H100 80GB HBM3", num_cores=None, platform="cuda")
+    with jax.sharding.use_abstract_mesh(jax.sharding.AbstractMesh((1,), ("x",), abstract_device=h100)):
+        text = jax.jit(scan).trace(*args).lower(lowering_platforms=("cuda",)).as_text()
     assert text.count("__gpu$xla.gpu.triton") == 1
 
 
