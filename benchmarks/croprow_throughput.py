@@ -34,6 +34,7 @@ import numpy as np
 
 from jaxrl_ag.core import AutoReset, BatchAutoReset
 from jaxrl_ag.envs.croprow import lidar as L
+from jaxrl_ag.envs.croprow import lidar_blocks as LB
 from jaxrl_ag.envs.croprow import mjcf as M
 from jaxrl_ag.envs.croprow.env import CropRow
 
@@ -201,9 +202,16 @@ def main(argv=None) -> int:
     ap.add_argument("--tag", default=None)
     ap.add_argument("--pid", action="store_true", help="also the PID references' completion over 100 fields")
     ap.add_argument("--jobs", default=None,
-                    help="only these jobs, a comma list of KIND:ENVS[:LIDAR_MODE] (e.g. env_batch:8192,"
-                         "lidar:32768:blocks; the mode defaults to tiered), of the wheeled robot")
+                    help="only these jobs, in this order: a comma list of KIND:ENVS[:LIDAR_MODE[:planar]] (e.g. "
+                         "env_batch:8192,lidar:32768:blocks,env:8192:tiered:planar; the mode defaults to tiered, "
+                         "the robot to the wheeled one)")
+    ap.add_argument("--blocks-shape", default=None, help='BLOCK:CHUNK:WARPS of the "blocks" kernel (lidar_blocks.py)')
+    ap.add_argument("--atomic-shape", default=None, help='CAND:WARPS of the "atomic" kernel (lidar_blocks.py)')
     args = ap.parse_args(argv)
+    if args.blocks_shape:
+        LB.BLOCK, LB.CHUNK, LB.NUM_WARPS = (int(v) for v in args.blocks_shape.split(":"))
+    if args.atomic_shape:
+        LB.CAND, LB.ATOMIC_WARPS = (int(v) for v in args.atomic_shape.split(":"))
     dev = jax.devices()[0]
     tag = args.tag or re.sub(r"[^A-Za-z0-9]+", "_", getattr(dev, "device_kind", dev.platform)).strip("_")
     if args.smoke:
@@ -234,19 +242,20 @@ def main(argv=None) -> int:
         if args.pid:  # the PID references (no LiDAR in croprow-gt: these run as well on a CPU)
             jobs[1:1] = [("pid", True, False, 100, 3000), ("pid", False, False, 100, 3000),
                          ("pid", True, True, 100, 3000), ("pid", False, True, 100, 3000)]
-    if args.jobs:
-        wanted = set()
+    if args.jobs:  # exactly these jobs, in this order
+        jobs = []
         for spec in filter(None, args.jobs.split(",")):
-            kind, n, *mode = spec.split(":")
-            wanted.add((kind, n, mode[0] if mode else "tiered"))
-
-        def key(j):  # (kind, envs, LiDAR mode) of a wheeled-robot job; None for the planar ones and the PIDs
-            if j[0].startswith("env"):
-                return None if j[1] else (j[0], str(j[3]), j[2])  # (kind, planar, mode, n)
-            if j[0] == "mjx_ray":
-                return None if j[1] else (j[0], str(j[2]), "tiered")
-            return (j[0], str(j[2]), j[1]) if j[0] in LIDAR_KNOBS else None
-        jobs = [j for j in jobs if key(j) in wanted]
+            kind, n, *rest = spec.split(":")
+            mode, planar = (rest[0] if rest else "tiered"), "planar" in rest[1:]
+            if kind in ("env", "env_batch"):
+                jobs.append((kind, planar, mode, int(n)))
+            elif kind in LIDAR_KNOBS:
+                jobs.append((kind, mode, int(n)))
+            elif kind == "mjx_ray":
+                jobs.append((kind, planar, int(n)))
+            else:
+                ap.error(f"unknown job kind {kind!r} in {spec!r}; valid: env, env_batch, mjx_ray, "
+                         f"{', '.join(LIDAR_KNOBS)}")
     args.out.mkdir(parents=True, exist_ok=True)
     res = {"device": str(dev.device_kind if hasattr(dev, "device_kind") else dev), "jax": jax.__version__,
            "env": [], "lidar": [], "mjx_ray_env": [], "pid": []}

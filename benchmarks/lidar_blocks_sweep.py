@@ -1,11 +1,12 @@
-"""The Pallas "blocks" LiDAR kernel's launch shape on a GPU: beams per program, candidates per inner step and
-warps, each timed beside the tiered XLA kernel on the same batch of crop-row states, and each checked against
-it (identical hit/miss, max range difference). Issue 3's goal is 1e10 beams/s.
+"""The Pallas LiDAR kernels' launch shapes on a GPU, each timed beside the tiered XLA kernel on the same batch of
+crop-row states and checked against it (identical hit/miss, max range difference). Issue 3's goal is 1e10
+beams/s.
 
-    python benchmarks/lidar_blocks_sweep.py --n-envs 8192 --shapes 16:32:4,32:32:4,16:16:2 --out /tmp/res
-    python benchmarks/lidar_blocks_sweep.py --n-envs 2 --shapes 16:32:4 --repeats 1     # CPU (interpret mode)
+    python benchmarks/lidar_blocks_sweep.py --n-envs 8192 --shapes 16:32:4,32:32:4 --atomic-shapes 32:4 --out R
+    python benchmarks/lidar_blocks_sweep.py --n-envs 2 --shapes 16:32:4 --atomic-shapes 32:4 --repeats 1  # CPU
 
-A shape is BLOCK:CHUNK:WARPS (lidar_blocks.py's module constants, read when the scan is traced).
+A "blocks" shape is BLOCK:CHUNK:WARPS (beams per program, candidates per inner step, warps), an "atomic" one
+CAND:WARPS (candidates per program, warps): lidar_blocks.py's module constants, read when the scan is traced.
 """
 
 from __future__ import annotations
@@ -43,13 +44,33 @@ def timed_scan(mode: str, states, repeats: int) -> tuple[np.ndarray, float, floa
     return np.asarray(out), 1e3 * best, compile_s
 
 
+def best_shapes(results: list[dict]) -> list[str]:
+    """`--blocks-shape B:C:W --atomic-shape C:W` of the fastest rows with no hit/miss mismatch and ranges within
+    1e-5 m of tiered (either flag left out where no row qualifies)."""
+    rows = [r for res in results for r in res["rows"] if r["mode"] != "tiered" and "scan_ms" in r
+            and r["hit_miss_mismatches"] == 0 and r["max_range_diff_m"] < 1e-5]
+    out = []
+    for mode, flag, keys in (("blocks", "--blocks-shape", ("block", "chunk", "warps")),
+                             ("atomic", "--atomic-shape", ("cand", "warps"))):
+        best = min((r for r in rows if r["mode"] == mode), key=lambda r: r["scan_ms"], default=None)
+        if best is not None:
+            out += [flag, ":".join(str(best[k]) for k in keys)]
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--n-envs", type=int, default=8192)
     ap.add_argument("--shapes", default="16:32:4,16:16:4,32:32:4,32:16:4,16:32:2,64:16:4,8:32:2")
+    ap.add_argument("--atomic-shapes", default="32:4,16:2,64:4,128:4,64:8")
     ap.add_argument("--repeats", type=int, default=10)
     ap.add_argument("--out", type=Path, default=None)
+    ap.add_argument("--best", nargs="*", type=Path, default=None,
+                    help="print the fastest correct shapes of these sweep JSONs as croprow_throughput.py arguments")
     args = ap.parse_args(argv)
+    if args.best is not None:
+        print(" ".join(best_shapes([json.loads(p.read_text()) for p in args.best])))
+        return 0
     env = CropRow(planar=True)
     _, states = jax.jit(jax.vmap(env.reset, in_axes=(0, None)))(
         jax.random.split(jax.random.key(0), args.n_envs), env.default_params)
@@ -60,20 +81,27 @@ def main(argv=None) -> int:
                         "rays_per_s": args.n_envs * L.N_BEAMS / (ms / 1e3)})
     print(res["rows"][-1], flush=True)
     ref_hit = ref < L.RANGE_MAX  # env.scan returns ranges in m: a miss is exactly RANGE_MAX
-    defaults = (LB.BLOCK, LB.CHUNK, LB.NUM_WARPS)
-    for spec in filter(None, args.shapes.split(",")):
-        block, chunk, warps = (int(v) for v in spec.split(":"))
-        LB.BLOCK, LB.CHUNK, LB.NUM_WARPS = block, chunk, warps
+    defaults = (LB.BLOCK, LB.CHUNK, LB.NUM_WARPS, LB.CAND, LB.ATOMIC_WARPS)
+    specs = [("blocks", spec) for spec in filter(None, args.shapes.split(","))]
+    specs += [("atomic", spec) for spec in filter(None, args.atomic_shapes.split(","))]
+    for mode, spec in specs:
+        vals = [int(v) for v in spec.split(":")]
+        if mode == "blocks":
+            shape = dict(zip(("block", "chunk", "warps"), vals, strict=True))
+            LB.BLOCK, LB.CHUNK, LB.NUM_WARPS = vals
+        else:
+            shape = dict(zip(("cand", "warps"), vals, strict=True))
+            LB.CAND, LB.ATOMIC_WARPS = vals
         try:
-            out, ms, cs = timed_scan("blocks", states, args.repeats)
-            row = {"mode": "blocks", "block": block, "chunk": chunk, "warps": warps, "scan_ms": ms, "compile_s": cs,
+            out, ms, cs = timed_scan(mode, states, args.repeats)
+            row = {"mode": mode, **shape, "scan_ms": ms, "compile_s": cs,
                    "rays_per_s": args.n_envs * L.N_BEAMS / (ms / 1e3),
                    "hit_miss_mismatches": int(((out < L.RANGE_MAX) != ref_hit).sum()),
                    "max_range_diff_m": float(np.abs(out - ref).max())}
         except Exception as e:  # noqa: BLE001 - a shape Triton rejects is a result of the sweep
-            row = {"mode": "blocks", "block": block, "chunk": chunk, "warps": warps, "error": repr(e)[:400]}
+            row = {"mode": mode, **shape, "error": repr(e)[:400]}
         finally:
-            LB.BLOCK, LB.CHUNK, LB.NUM_WARPS = defaults
+            LB.BLOCK, LB.CHUNK, LB.NUM_WARPS, LB.CAND, LB.ATOMIC_WARPS = defaults
         res["rows"].append(row)
         print(row, flush=True)
         if args.out:

@@ -141,16 +141,17 @@ def test_lidar_matches_mujoco_mj_ray_1000_poses(scan_fn):
     assert n_hits > 100_000 and n_ground > 1000  # the test exercised stalks and tilted beams hitting soil
 
 
-def test_blocks_lidar_kernel_matches_mj_ray_and_dense():
-    """The "blocks" mode (the tiered tests fused into one Pallas kernel; interpret mode off the GPU) against
-    MuJoCo's mj_ray on the exported scene: identical hit/miss and ranges within 1e-4 m on 2 fields x 12 poses
-    (x 200 on a GPU, where the kernel is compiled by Triton; those with no stalk within 0.14 m of the sensor,
-    the tiers' exact domain), and the hits of "dense"."""
+@pytest.mark.parametrize("mode", ["blocks", "atomic"])
+def test_blocks_lidar_kernel_matches_mj_ray_and_dense(mode):
+    """The Pallas modes (the tiered tests fused into Pallas kernels, lidar_blocks.py; interpret mode off the
+    GPU) against MuJoCo's mj_ray on the exported scene: identical hit/miss and ranges within 1e-4 m on 2 fields
+    x 12 poses (x 200 on a GPU, where the kernel is compiled by Triton; those with no stalk within 0.14 m of the
+    sensor, the tiers' exact domain), and the hits of "dense"."""
     per_field = 200 if jax.default_backend() == "gpu" else 12
 
     def one(f, pose):
         rot, o, dirs, cand, near = _rays_and_candidates(f, pose, window=112)
-        return o, dirs, L.cast(o, dirs, cand, mode="dense"), L.cast(o, dirs, cand, mode="blocks", rot=rot, near=near)
+        return o, dirs, L.cast(o, dirs, cand, mode="dense"), L.cast(o, dirs, cand, mode=mode, rot=rot, near=near)
 
     scan = jax.jit(jax.vmap(one, in_axes=(None, 0)))
     rng = np.random.default_rng(7)
@@ -184,9 +185,11 @@ def test_blocks_lidar_kernel_matches_mj_ray_and_dense():
     assert n_checked >= 0.8 * 2 * per_field and n_hits > 80 * n_checked
 
 
-def test_blocks_lidar_kernel_lowers_for_cuda_to_triton():
-    """The "blocks" kernel's CUDA lowering (the Pallas -> Triton step, which needs no GPU) builds, batched the
-    way the env batches it (vmap adds the grid axis), into one Triton kernel call. jax >= 0.11 asks the device
+@pytest.mark.parametrize("mode, n_calls", [("blocks", 1), ("atomic", 2)])
+def test_blocks_lidar_kernel_lowers_for_cuda_to_triton(mode, n_calls):
+    """The Pallas modes' CUDA lowering (the Pallas -> Triton step, which needs no GPU) builds, batched the way
+    the env batches it (vmap adds the grid axis), into one Triton kernel call ("atomic": one a tier; its masked
+    atomics exist only compiled). jax >= 0.11 asks the device
     for its GPU model while lowering, so the lowering targets an abstract H100 (jax's AOT mechanism)."""
     from jax._src import mesh as mesh_lib
 
@@ -198,13 +201,17 @@ def test_blocks_lidar_kernel_lowers_for_cuda_to_triton():
     def tier(c):
         return tuple(zeros((c,)) for _ in range(6)) + (zeros((c,), bool),)
 
-    scan = jax.vmap(lambda oz, beams, far, near, rot: lidar_blocks.tests_min(oz, beams, far, near, rot, (16, 64),
-                                                                              interpret=False))
+    def tests_min(oz, beams, far, near, rot):
+        if mode == "blocks":
+            return lidar_blocks.tests_min(oz, beams, far, near, rot, (16, 64), interpret=False)
+        return lidar_blocks.tests_min_atomic(oz, beams, far, near, rot, (16, 64), L.RANGE_MAX, interpret=False)
+
+    scan = jax.vmap(tests_min)
     args = (zeros(()), tuple(zeros((L.N_BEAMS,)) for _ in range(5)), tier(448), tier(80), zeros((3, 3)))
     h100 = mesh_lib.AbstractDevice(device_kind="NVIDIA H100 80GB HBM3", num_cores=None, platform="cuda")
     with jax.sharding.use_abstract_mesh(jax.sharding.AbstractMesh((1,), ("x",), abstract_device=h100)):
         text = jax.jit(scan).trace(*args).lower(lowering_platforms=("cuda",)).as_text()
-    assert text.count("__gpu$xla.gpu.triton") == 1
+    assert text.count("__gpu$xla.gpu.triton") == n_calls
 
 
 def test_lidar_noise_and_dropout():

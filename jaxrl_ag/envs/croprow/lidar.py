@@ -55,8 +55,9 @@ TIER_RADIUS_MAX = 0.018  # m, the largest stalk radius the far tier is exact for
 # Stalks per row within +-TIER_NEAR_REACH: field.py puts stalk i at (i + 0.5 + u_i) / density, |u_i| < 1/2,
 # so an interval of length l holds fewer than density * l + 2 of them: at most 19 for l = 2 m, 9 plants/m.
 TIER_NEAR_WINDOW = 20
-MODES = ("dense", "sparse", "tiered", "blocks")  # `cast`'s kernels (see the module docstring and lidar_blocks.py)
-TIERED_MODES = ("tiered", "blocks")  # the ones that test the two tiers (they need the `near` candidates)
+# `cast`'s kernels (see the module docstring; "blocks" and "atomic" are Pallas kernels, lidar_blocks.py)
+MODES = ("dense", "sparse", "tiered", "blocks", "atomic")
+TIERED_MODES = ("tiered", "blocks", "atomic")  # the ones that test the two tiers (they need the `near` candidates)
 
 
 def beam_angles(n_beams: int = N_BEAMS) -> np.ndarray:
@@ -216,10 +217,10 @@ def cast(origin: jax.Array, dirs: jax.Array, cand: tuple[jax.Array, ...], rmax: 
     """Exact ranges (m) of rays from `origin` (3,) along `dirs` (R, 3) (units of |dir|) against candidate
     stalks `cand` = (cx, cy, r, h, valid) and the soil plane z = 0; misses and hits beyond `rmax` give
     `rmax`. Returns (R,) float32. `mode="sparse"` and `"tiered"` need the beam `angles` (R,) and the body
-    rotation `rot` (3, 3); `"tiered"` and `"blocks"` (the tiered tests in one Pallas kernel, lidar_blocks.py)
-    also the `near` candidates (`window(f, x, TIER_NEAR_WINDOW, TIER_NEAR_REACH)`). `int_keys` picks the
-    scatter-min's key type and `drop_misses` whether tests that cannot change the result skip the scatter
-    (same result either way; speed knobs, see `_scatter_min`)."""
+    rotation `rot` (3, 3); `"tiered"`, `"blocks"` and `"atomic"` (the tiered tests in Pallas kernels,
+    lidar_blocks.py) also the `near` candidates (`window(f, x, TIER_NEAR_WINDOW, TIER_NEAR_REACH)`).
+    `int_keys` picks the scatter-min's key type and `drop_misses` whether tests that cannot change the result
+    skip the scatter (same result either way; speed knobs, see `_scatter_min`)."""
     if mode not in MODES:
         raise ValueError(f"unknown lidar mode {mode!r}; valid: {', '.join(MODES)}")
     if mode in TIERED_MODES and near is None:
@@ -242,6 +243,11 @@ def cast(origin: jax.Array, dirs: jax.Array, cand: tuple[jax.Array, ...], rmax: 
 
         t = lidar_blocks.tests_min(oz, (dx, dy, dz, a, sa), off, _offsets(near, origin, rmax), rot,
                                    (TIER_FAR_WIDTH, sparse_width))
+    elif mode == "atomic":  # the tiered tests, one Pallas kernel per tier, atomic min (lidar_blocks.py)
+        from jaxrl_ag.envs.croprow import lidar_blocks
+
+        t = lidar_blocks.tests_min_atomic(oz, (dx, dy, dz, a, sa), off, _offsets(near, origin, rmax), rot,
+                                          (TIER_FAR_WIDTH, sparse_width), rmax)
     else:
         beams = (dx, dy, dz, a, sa)
         if mode == "sparse":

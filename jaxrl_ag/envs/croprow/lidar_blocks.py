@@ -1,20 +1,28 @@
-"""The tiered LiDAR's ray-stalk tests as one fused Pallas (Triton) kernel: `lidar.cast(..., mode="blocks")`.
+"""The tiered LiDAR's ray-stalk tests as fused Pallas (Triton) kernels: `lidar.cast(..., mode="blocks")` and
+`mode="atomic"`.
 
 The `"tiered"` kernel (lidar.py) tests each candidate stalk against the `W` beams around its bearing and
 combines the tests with a scatter-min. XLA materialises every test's gathered beam data and its index in
 memory before the scatter (on the CPU; `benchmarks/lidar_hlo.py` lists it), and on one H200 the scan reached
-2.8e9 beams/s against a goal of 1e10 (issue 3). Here the same tests are regrouped by beam instead:
+2.8e9 beams/s against a goal of 1e10 (issue 3). Two kernels run the same tests in registers instead.
+
+`"blocks"` regroups them by beam, with no atomics:
 - the candidates of each tier are sorted by their bearing beam k0 (skipped ones last);
 - a candidate's beams k0 - W//2 .. k0 + W - W//2 - 1 meet a block of `BLOCK` consecutive beams only if k0 lies
   in an interval, so each block's candidates are one contiguous run of the sorted list (two `searchsorted`);
 - one kernel program per block loads its beams, runs through its run of candidates `CHUNK` at a time,
   computes the tests in registers (`lidar._hit_t`, the same compensated arithmetic) and min-reduces them.
-No scatter and no per-test array in memory. Each beam meets exactly the candidates whose window covers it, so
-the ranges are the min over the same tests as `"tiered"` (and on the CPU equal `"dense"`'s bit for bit;
-where float rounding differs between XLA fusions, `"tiered"` and `"dense"` differ by up to ~5e-7 m).
+It tests every beam of a block against the whole run (masked), more tests than needed, in exchange for no
+scatter.
 
-Off the GPU the kernel runs in Pallas's interpret mode (correct, slow: use `"tiered"` on a CPU). Its speed on
-a GPU is not measured yet.
+`"atomic"` keeps the tiered kernel's grouping: one program per `CAND` candidates of a tier, each against its
+`W` beams (gathered from the beam arrays, which stay in cache), and an atomic min into the ranges for the hits
+under the range limit only (most tests miss). No sort, exactly the tiered tests.
+
+Each beam meets exactly the candidates whose window covers it, so both give the min over the same tests as
+`"tiered"` (and on the CPU equal `"dense"`'s bit for bit; where float rounding differs between XLA fusions,
+`"tiered"` and `"dense"` differ by up to a few ulp). Off the GPU the kernels run in Pallas's interpret mode
+(correct, slow: use `"tiered"` on a CPU).
 """
 
 from __future__ import annotations
@@ -110,3 +118,57 @@ def tests_min(oz: jax.Array, beams: tuple[jax.Array, ...], far: tuple[jax.Array,
                           out_shape=jax.ShapeDtypeStruct((n,), jnp.float32),
                           grid=(-(-n // BLOCK),), interpret=interpret,
                           compiler_params=plt.CompilerParams(num_warps=NUM_WARPS, num_stages=1))(*args)
+
+
+# --- "atomic": the tiered tests per candidate chunk, combined with atomic mins -----------------------------
+CAND = 32  # candidates per kernel program of the "atomic" kernel (CAND x width tests)
+ATOMIC_WARPS = 4
+
+
+def _atomic_kernel(width: int, n: int, rmax: float, compiled: bool, oz_ref, dx_ref, dy_ref, dz_ref, a_ref, sa_ref,
+                   rx_r, rxe_r, ry_r, rye_r, r_r, h_r, k0_r, init_ref, out_ref):
+    """One program: `CAND` candidates x their `width` beams around the bearing beam k0, in registers; the hits
+    nearer than `rmax` go to the output by atomic min (the others cannot change the clipped range)."""
+    del init_ref  # aliased to out_ref
+    i = pl.program_id(0)
+    c = i * CAND + jnp.arange(CAND, dtype=jnp.int32)
+    n_cand = k0_r.shape[0]
+    valid = c < n_cand
+
+    def load(r, other):
+        return plt.load(r.at[pl.ds(i * CAND, CAND)], mask=valid, other=other)[:, None]
+
+    rx, rxe, ry, rye, cr, ch = (load(r, 0.0) for r in (rx_r, rxe_r, ry_r, rye_r, r_r, h_r))
+    k = load(k0_r, _SKIPPED) + jnp.arange(-(width // 2), width - width // 2, dtype=jnp.int32)[None, :]
+    inb = valid[:, None] & (k >= 0) & (k < n)
+    kc = k % n  # in range; unlike a clip, distinct along a candidate's beams (interpret mode's atomics need it)
+    dx, dy, dz, a, sa = (plt.load(r.at[kc], mask=inb, other=0.0) for r in (dx_ref, dy_ref, dz_ref, a_ref, sa_ref))
+    exact = dict(sqrt=_sqrt_rn, div=_div_rn) if compiled else {}
+    t = L._hit_t(rx, rxe, ry, rye, cr, ch, oz_ref[0], dx, dy, dz, a, sa, **exact)
+    hit = inb & (t < rmax)
+    # Float atomics: Pallas lowers them to integer min/max on the bits (for t > 0 an int32 min); its own int32
+    # path mistakes a block of ints for floats (jax 0.10-0.11). +inf is a no-op for the min.
+    val = jnp.where(hit, t, jnp.inf)
+    if compiled:  # the misses skip their atomics
+        plt.atomic_min(out_ref, kc, val, mask=hit)
+    else:  # interpret mode's atomic is a gather-min-scatter (no masks, and duplicate indices in one call
+        for j in range(CAND):  # would lose all but one): one candidate's distinct beams per call
+            plt.atomic_min(out_ref, kc[j], val[j])
+
+
+def tests_min_atomic(oz: jax.Array, beams: tuple[jax.Array, ...], far: tuple[jax.Array, ...],
+                     near: tuple[jax.Array, ...], rot: jax.Array, widths: tuple[int, int], rmax: float,
+                     interpret: bool | None = None) -> jax.Array:
+    """Per beam, the min entry t below `rmax` over the far and near tiers' tests (+inf where none), (R,): the
+    same tests as `tests_min` (and `"tiered"`), one Pallas call per tier, unsorted, combined by atomic min."""
+    n = beams[0].shape[0]
+    interpret = jax.default_backend() != "gpu" if interpret is None else interpret
+    out = jnp.full((n,), jnp.inf, jnp.float32)
+    for off, width in zip((far, near), widths, strict=True):
+        k0 = jnp.where(off[6], _SKIPPED, L.bearing_beam(off, rot))
+        args = [oz[None], *beams, *off[:6], k0, out]
+        out = pl.pallas_call(lambda *refs, w=width: _atomic_kernel(w, n, rmax, not interpret, *refs),
+                             out_shape=jax.ShapeDtypeStruct((n,), jnp.float32), grid=(-(-k0.shape[0] // CAND),),
+                             input_output_aliases={len(args) - 1: 0}, interpret=interpret,
+                             compiler_params=plt.CompilerParams(num_warps=ATOMIC_WARPS, num_stages=1))(*args)
+    return out
