@@ -72,13 +72,15 @@ cartpole-variants-cmdbuf() {  # the copy-free step variants, with XLA's default 
   XLA_FLAGS="--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL" \
     step ${VARIANT_LIMIT:-100} python3 benchmarks/throughput_variants.py ${VARIANT_SIZES:-262144,65536}
 }
-lidar-blocks() {  # the Pallas LiDARs on the GPU: their mj_ray tests, then their speed beside tiered (best swept shapes)
+lidar-blocks() {  # the Pallas LiDARs: their mj_ray tests on the GPU, then issue 3's table with the faster of them
   step ${LIDAR_TEST_LIMIT:-150} python3 -m pytest -q -p no:cacheprovider tests/test_croprow.py -k "blocks or mj_ray"
-  local shapes
+  local shapes m
   shapes=$(python3 benchmarks/lidar_blocks_sweep.py --best "$RES"/lidar_blocks_sweep_*.json 2>/dev/null)
-  echo "== best swept shapes: ${shapes:-none (module defaults)}"
-  step ${CROPROW_LIMIT:-240} python3 benchmarks/croprow_throughput.py --out "$RES" --tag "$TAG-blocks" $shapes \
-    --jobs ${BLOCKS_JOBS:-lidar:8192,lidar:8192:blocks,lidar:8192:atomic,lidar:32768:blocks,lidar:32768:atomic,env_batch:8192:atomic,env_batch:8192:blocks,env_batch:32768:atomic,env_batch:1024:atomic}
+  m=$(python3 benchmarks/lidar_blocks_sweep.py --best-mode "$RES"/lidar_blocks_sweep_*.json 2>/dev/null)
+  m=${m:-tiered}
+  echo "== best swept: mode $m, shapes ${shapes:-(module defaults)}"
+  step ${CROPROW_LIMIT:-300} python3 benchmarks/croprow_throughput.py --out "$RES" --tag "$TAG-pallas" $shapes \
+    --jobs ${BLOCKS_JOBS:-lidar:8192,lidar:8192:blocks,lidar:8192:atomic,lidar:32768:$m,env_batch:8192:$m,env_batch:32768:$m,env_batch:1024:$m,env_batch:8192:$m:planar,env:8192:$m,mjx_ray:1024,env_batch:8192}
 }
 lidar-hlo() {  # the LiDAR scan's kernels, output sizes and time (issue 3: which per-test arrays hit memory)
   step 90 python3 benchmarks/lidar_hlo.py --n-envs 8192 --lidar ${LIDAR_HLO_MODE:-tiered} --dump "$RES/hlo"

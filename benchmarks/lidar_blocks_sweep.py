@@ -44,11 +44,15 @@ def timed_scan(mode: str, states, repeats: int) -> tuple[np.ndarray, float, floa
     return np.asarray(out), 1e3 * best, compile_s
 
 
-def best_shapes(results: list[dict]) -> list[str]:
-    """`--blocks-shape B:C:W --atomic-shape C:W` of the fastest rows with no hit/miss mismatch and ranges within
-    1e-5 m of tiered (either flag left out where no row qualifies)."""
-    rows = [r for res in results for r in res["rows"] if r["mode"] != "tiered" and "scan_ms" in r
+def correct_rows(results: list[dict]) -> list[dict]:
+    """The Pallas rows that ran with no hit/miss mismatch and ranges within 1e-5 m of tiered's."""
+    return [r for res in results for r in res["rows"] if r["mode"] != "tiered" and "scan_ms" in r
             and r["hit_miss_mismatches"] == 0 and r["max_range_diff_m"] < 1e-5]
+
+
+def best_shapes(results: list[dict]) -> list[str]:
+    """`--blocks-shape B:C:W --atomic-shape C:W` of the fastest correct rows (either left out where none)."""
+    rows = correct_rows(results)
     out = []
     for mode, flag, keys in (("blocks", "--blocks-shape", ("block", "chunk", "warps")),
                              ("atomic", "--atomic-shape", ("cand", "warps"))):
@@ -67,9 +71,15 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path, default=None)
     ap.add_argument("--best", nargs="*", type=Path, default=None,
                     help="print the fastest correct shapes of these sweep JSONs as croprow_throughput.py arguments")
+    ap.add_argument("--best-mode", nargs="*", type=Path, default=None,
+                    help="print the mode (blocks or atomic) of the fastest correct row of these sweep JSONs")
     args = ap.parse_args(argv)
     if args.best is not None:
         print(" ".join(best_shapes([json.loads(p.read_text()) for p in args.best])))
+        return 0
+    if args.best_mode is not None:
+        rows = correct_rows([json.loads(p.read_text()) for p in args.best_mode])
+        print(min(rows, key=lambda r: r["scan_ms"])["mode"] if rows else "tiered")
         return 0
     env = CropRow(planar=True)
     _, states = jax.jit(jax.vmap(env.reset, in_axes=(0, None)))(
