@@ -87,7 +87,7 @@ lidar-hlo() {  # the LiDAR scan's kernels, output sizes and time (issue 3: which
 }
 lidar-blocks-sweep() {  # the blocks kernel's launch shapes beside tiered, each checked against it (issue 3)
   step ${SWEEP_LIMIT:-150} python3 benchmarks/lidar_blocks_sweep.py --n-envs ${SWEEP_ENVS:-8192} --out "$RES" \
-    ${SWEEP_SHAPES:+--shapes $SWEEP_SHAPES}
+    ${SWEEP_SHAPES:+--shapes $SWEEP_SHAPES} ${SWEEP_ATOMIC:+--atomic-shapes $SWEEP_ATOMIC}
 }
 training-hlo() { step 90 python3 benchmarks/training_hlo.py --algos ppo,dqn --dump "$RES/hlo"; }
 cartpole-table() { step 150 python3 benchmarks/cartpole_table.py --out "$RES" --tag "$TAG" --overwrite; }
