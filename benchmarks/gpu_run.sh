@@ -79,8 +79,9 @@ lidar-blocks() {  # the Pallas LiDARs: their mj_ray tests on the GPU, then issue
   m=$(python3 benchmarks/lidar_blocks_sweep.py --best-mode "$RES"/lidar_blocks_sweep_*.json 2>/dev/null)
   m=${m:-tiered}
   echo "== best swept: mode $m, shapes ${shapes:-(module defaults)}"
+  local jobs=${BLOCKS_JOBS:-lidar:8192,lidar:8192:blocks,lidar:8192:atomic,lidar:32768:MODE,env_batch:8192:MODE,env_batch:32768:MODE,env_batch:1024:MODE,env_batch:8192:MODE:planar,env:8192:MODE,mjx_ray:1024,env_batch:8192}
   step ${CROPROW_LIMIT:-300} python3 benchmarks/croprow_throughput.py --out "$RES" --tag "$TAG-pallas" $shapes \
-    --jobs ${BLOCKS_JOBS:-lidar:8192,lidar:8192:blocks,lidar:8192:atomic,lidar:32768:$m,env_batch:8192:$m,env_batch:32768:$m,env_batch:1024:$m,env_batch:8192:$m:planar,env:8192:$m,mjx_ray:1024,env_batch:8192}
+    --jobs ${jobs//MODE/$m}  # MODE: the swept mode
 }
 lidar-hlo() {  # the LiDAR scan's kernels, output sizes and time (issue 3: which per-test arrays hit memory)
   step 90 python3 benchmarks/lidar_hlo.py --n-envs 8192 --lidar ${LIDAR_HLO_MODE:-tiered} --dump "$RES/hlo"
