@@ -202,9 +202,9 @@ def main(argv=None) -> int:
     ap.add_argument("--tag", default=None)
     ap.add_argument("--pid", action="store_true", help="also the PID references' completion over 100 fields")
     ap.add_argument("--jobs", default=None,
-                    help="only these jobs, in this order: a comma list of KIND:ENVS[:LIDAR_MODE[:planar]] (e.g. "
-                         "env_batch:8192,lidar:32768:blocks,env:8192:tiered:planar; the mode defaults to tiered, "
-                         "the robot to the wheeled one)")
+                    help="only these jobs, in this order: a comma list of KIND:ENVS[:LIDAR_MODE[:planar][:binary]] "
+                         "(e.g. env_batch:8192,lidar:32768:blocks,env:8192:tiered:planar; the mode defaults to "
+                         "tiered, the robot to the wheeled one; binary: the LiDAR windows by binary search)")
     ap.add_argument("--blocks-shape", default=None, help='BLOCK:CHUNK:WARPS of the "blocks" kernel (lidar_blocks.py)')
     ap.add_argument("--atomic-shape", default=None, help='CAND:WARPS of the "atomic" kernel (lidar_blocks.py)')
     args = ap.parse_args(argv)
@@ -242,11 +242,14 @@ def main(argv=None) -> int:
         if args.pid:  # the PID references (no LiDAR in croprow-gt: these run as well on a CPU)
             jobs[1:1] = [("pid", True, False, 100, 3000), ("pid", False, False, 100, 3000),
                          ("pid", True, True, 100, 3000), ("pid", False, True, 100, 3000)]
+    search = {}  # job index -> lidar.WINDOW_SEARCH for that job (default: the library's)
     if args.jobs:  # exactly these jobs, in this order
         jobs = []
         for spec in filter(None, args.jobs.split(",")):
             kind, n, *rest = spec.split(":")
             mode, planar = (rest[0] if rest else "tiered"), "planar" in rest[1:]
+            if "binary" in rest[1:]:  # the windows found by jnp.searchsorted's binary search (a while loop)
+                search[len(jobs)] = "scan"
             if kind in ("env", "env_batch"):
                 jobs.append((kind, planar, mode, int(n)))
             elif kind in LIDAR_KNOBS:
@@ -265,32 +268,38 @@ def main(argv=None) -> int:
         out_json.write_text(json.dumps(res, indent=1))
 
     t_all = time.perf_counter()
-    for job in jobs:
+    default_search = L.WINDOW_SEARCH
+    for i, job in enumerate(jobs):
         kind, *a = job
-        print(f"{kind} {a}", flush=True)
+        L.WINDOW_SEARCH = ws = search.get(i, default_search)
+        print(f"{kind} {a} window search {ws}", flush=True)
+
+        def run(*args, _ws=ws, **kw):
+            return {**_safe(*args, **kw), "window_search": _ws}
         if kind == "env":
             planar, mode, n = a
-            r = _safe(env_throughput, CropRow(planar=planar, lidar_mode=mode), n, steps)
+            r = run(env_throughput, CropRow(planar=planar, lidar_mode=mode), n, steps)
             res["env"].append({"planar": planar, "lidar_mode": mode, "n_envs": n, **r})
         elif kind == "env_batch":  # BatchAutoReset, at most n / BATCH_RESET_FRACTION resets a step (same results)
             planar, mode, n = a
             k = max(1, n // BATCH_RESET_FRACTION)
-            r = _safe(env_throughput, CropRow(planar=planar, lidar_mode=mode), n, steps, max_resets=k)
+            r = run(env_throughput, CropRow(planar=planar, lidar_mode=mode), n, steps, max_resets=k)
             res["env"].append({"planar": planar, "lidar_mode": mode, "n_envs": n, "batch_autoreset": k, **r})
         elif kind in LIDAR_KNOBS:
             mode, n = a
             knobs = LIDAR_KNOBS[kind]
-            r = _safe(lidar_throughput, CropRow(planar=True, lidar_mode=mode), n, **knobs)
+            r = run(lidar_throughput, CropRow(planar=True, lidar_mode=mode), n, **knobs)
             res["lidar"].append({"lidar_mode": mode,
                                  "scatter_keys": "int32" if knobs.get("int_keys", True) else "float32",
                                  "scatter": "hits only" if knobs.get("drop_misses", False) else "every test", **r})
         elif kind == "mjx_ray":
             planar, n = a
-            r = _safe(env_throughput, CropRowMJXRay(planar=planar), n, max(2, steps // 4), 2)
+            r = run(env_throughput, CropRowMJXRay(planar=planar), n, max(2, steps // 4), 2)
             res["mjx_ray_env"].append({"planar": planar, "n_envs": n, **r})
         else:
-            r = _safe(pid_completion, *a)
+            r = run(pid_completion, *a)
             res["pid"].append(r)
+        L.WINDOW_SEARCH = default_search
         print("  ", r, flush=True)
         save()
     res["total_s"] = time.perf_counter() - t_all

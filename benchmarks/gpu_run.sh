@@ -79,7 +79,7 @@ lidar-blocks() {  # the Pallas LiDARs: their mj_ray tests on the GPU, then issue
   m=$(python3 benchmarks/lidar_blocks_sweep.py --best-mode "$RES"/lidar_blocks_sweep_*.json 2>/dev/null)
   m=${m:-tiered}
   echo "== best swept: mode $m, shapes ${shapes:-(module defaults)}"
-  local jobs=${BLOCKS_JOBS:-lidar:8192,lidar:8192:blocks,lidar:8192:atomic,lidar:32768:MODE,env_batch:8192:MODE,env_batch:32768:MODE,env_batch:1024:MODE,env_batch:8192:MODE:planar,env:8192:MODE,mjx_ray:1024,env_batch:8192}
+  local jobs=${BLOCKS_JOBS:-lidar:8192,lidar:8192:tiered:binary,lidar:8192:blocks,lidar:8192:atomic,lidar:32768:MODE,env_batch:8192:MODE,env_batch:8192:MODE:binary,env_batch:32768:MODE,env_batch:1024:MODE,env_batch:8192:MODE:planar,mjx_ray:1024,env_batch:8192,env:8192:MODE}
   step ${CROPROW_LIMIT:-300} python3 benchmarks/croprow_throughput.py --out "$RES" --tag "$TAG-pallas" $shapes \
     --jobs ${jobs//MODE/$m}  # MODE: the swept mode
 }

@@ -23,6 +23,10 @@ Each beam meets exactly the candidates whose window covers it, so both give the 
 `"tiered"` (and on the CPU equal `"dense"`'s bit for bit; where float rounding differs between XLA fusions,
 `"tiered"` and `"dense"` differ by up to a few ulp). Off the GPU the kernels run in Pallas's interpret mode
 (correct, slow: use `"tiered"` on a CPU).
+
+On one H100, 8,192 scans (benchmarks/lidar_blocks_sweep.py, seventh session): `"atomic"` 3.05 ms, `"blocks"`
+3.62 ms at BLOCK = CHUNK = 16 (5.33 at CHUNK = 32), `"tiered"` 3.44 ms: the tests are not what bounds the scan
+(see the README's crop-row section).
 """
 
 from __future__ import annotations
@@ -35,7 +39,7 @@ from jax.experimental.pallas import triton as plt
 from jaxrl_ag.envs.croprow import lidar as L
 
 BLOCK = 16  # beams per kernel program
-CHUNK = 32  # candidates per inner step
+CHUNK = 16  # candidates per inner step (16: 3.62 ms per 8,192 scans on an H100, 32: 5.33)
 NUM_WARPS = 4  # warps per program (BLOCK x CHUNK tests per inner step)
 _SKIPPED = 1 << 20  # bearing index of a candidate that cannot be hit: sorts last, meets no block
 
@@ -121,7 +125,7 @@ def tests_min(oz: jax.Array, beams: tuple[jax.Array, ...], far: tuple[jax.Array,
 
 
 # --- "atomic": the tiered tests per candidate chunk, combined with atomic mins -----------------------------
-CAND = 32  # candidates per kernel program of the "atomic" kernel (CAND x width tests)
+CAND = 32  # candidates per program of the "atomic" kernel, CAND x width tests (H100: 32 3.05 ms, 64 4.13)
 ATOMIC_WARPS = 4
 
 
