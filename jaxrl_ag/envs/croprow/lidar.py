@@ -240,28 +240,25 @@ def cast(origin: jax.Array, dirs: jax.Array, cand: tuple[jax.Array, ...], rmax: 
     sa = jnp.sqrt(a)
     (t_ground,) = _bar(jnp.where((dz < 0) & (oz > 0), -oz / jnp.where(dz < 0, dz, -1.0), jnp.inf))
     n = dirs.shape[0]
+    beams = (dx, dy, dz, a, sa)
+    near_off = _offsets(near, origin, rmax) if mode in TIERED_MODES else None
     if mode == "dense":
         rx, rxe, ry, rye, cr, ch, skip = off
         t = _hit_t(rx[None], rxe[None], ry[None], rye[None], cr[None], ch[None], oz,
                    dx[:, None], dy[:, None], dz[:, None], a[:, None], sa[:, None])
         t = jnp.where(skip[None], jnp.inf, t).min(1)
-    elif mode == "blocks":  # the tiered tests, fused into one Pallas kernel (lidar_blocks.py)
+    elif mode in ("blocks", "atomic"):  # the tiered tests in Pallas kernels (lidar_blocks.py)
         from jaxrl_ag.envs.croprow import lidar_blocks
 
-        t = lidar_blocks.tests_min(oz, (dx, dy, dz, a, sa), off, _offsets(near, origin, rmax), rot,
-                                   (TIER_FAR_WIDTH, sparse_width))
-    elif mode == "atomic":  # the tiered tests, one Pallas kernel per tier, atomic min (lidar_blocks.py)
-        from jaxrl_ag.envs.croprow import lidar_blocks
-
-        t = lidar_blocks.tests_min_atomic(oz, (dx, dy, dz, a, sa), off, _offsets(near, origin, rmax), rot,
-                                          (TIER_FAR_WIDTH, sparse_width), rmax)
+        widths = (TIER_FAR_WIDTH, sparse_width)
+        t = (lidar_blocks.tests_min(oz, beams, off, near_off, rot, widths) if mode == "blocks"
+             else lidar_blocks.tests_min_atomic(oz, beams, off, near_off, rot, widths, rmax))
     else:
-        beams = (dx, dy, dz, a, sa)
         if mode == "sparse":
             tests = [_beam_tests(off, oz, rot, sparse_width, n, beams)]
         else:
             tests = [_beam_tests(off, oz, rot, TIER_FAR_WIDTH, n, beams),
-                     _beam_tests(_offsets(near, origin, rmax), oz, rot, sparse_width, n, beams)]
+                     _beam_tests(near_off, oz, rot, sparse_width, n, beams)]
         t = _scatter_min(n, tests, int_keys, rmax if drop_misses else None)
     t = jnp.minimum(t, t_ground)
     return jnp.where(t < rmax, t, rmax).astype(jnp.float32)

@@ -44,10 +44,26 @@ NUM_WARPS = 4  # warps per program (BLOCK x CHUNK tests per inner step)
 _SKIPPED = 1 << 20  # bearing index of a candidate that cannot be hit: sorts last, meets no block
 
 
+def _bearing_beam(off: tuple[jax.Array, ...], rot: jax.Array) -> jax.Array:
+    """Each candidate's bearing beam k0 (`lidar.bearing_beam`, the tiered kernel's), `_SKIPPED` where the
+    candidate cannot be hit, (C,) int32."""
+    return jnp.where(off[6], _SKIPPED, L.bearing_beam(off, rot))
+
+
+def _interpret(interpret: bool | None) -> bool:
+    """Pallas interpret mode unless on a GPU (or as asked)."""
+    return jax.default_backend() != "gpu" if interpret is None else interpret
+
+
+def _exact_ops(compiled: bool) -> dict:
+    """`lidar._hit_t`'s sqrt and div: correctly rounded PTX when compiled, XLA's own in interpret mode."""
+    return dict(sqrt=_sqrt_rn, div=_div_rn) if compiled else {}
+
+
 def _runs(off: tuple[jax.Array, ...], rot: jax.Array, width: int, n: int) -> list[jax.Array]:
-    """The tier's candidate fields (rx, rxe, ry, rye, r, h) and bearing beam k0 (`lidar.bearing_beam`, the
-    tiered kernel's; `_SKIPPED` where the candidate cannot be hit), sorted by k0, then each block's [lo, hi)."""
-    k0 = jnp.where(off[6], _SKIPPED, L.bearing_beam(off, rot))
+    """The tier's candidate fields (rx, rxe, ry, rye, r, h) and bearing beam k0 (`_bearing_beam`), sorted by k0,
+    then each block's [lo, hi)."""
+    k0 = _bearing_beam(off, rot)
     order = jnp.argsort(k0)
     k0 = k0[order]
     start = jnp.arange(0, n, BLOCK, dtype=jnp.int32)
@@ -102,10 +118,9 @@ def _kernel(widths: tuple[int, int], n: int, compiled: bool, oz_ref, dx_ref, dy_
     in_scan = k < n
     beams = tuple(plt.load(r.at[pl.ds(m * BLOCK, BLOCK)], mask=in_scan, other=0.0)[None, :]
                   for r in (dx_ref, dy_ref, dz_ref, a_ref, sa_ref))
-    exact = dict(sqrt=_sqrt_rn, div=_div_rn) if compiled else {}  # interpret mode: XLA's own ops
     best = jnp.full((BLOCK,), jnp.inf, jnp.float32)
     for tier, width in zip((tiers[:9], tiers[9:]), widths, strict=True):
-        best = _tier_min(best, tier, width, m, k, beams, oz_ref[0], exact)
+        best = _tier_min(best, tier, width, m, k, beams, oz_ref[0], _exact_ops(compiled))
     plt.store(out_ref.at[pl.ds(m * BLOCK, BLOCK)], best, mask=in_scan)
 
 
@@ -117,7 +132,7 @@ def tests_min(oz: jax.Array, beams: tuple[jax.Array, ...], far: tuple[jax.Array,
     each tier tests around a candidate's bearing. One scan; vmap it (the batch becomes a grid axis)."""
     n = beams[0].shape[0]
     args = [oz[None], *beams, *_runs(far, rot, widths[0], n), *_runs(near, rot, widths[1], n)]
-    interpret = jax.default_backend() != "gpu" if interpret is None else interpret
+    interpret = _interpret(interpret)
     return pl.pallas_call(lambda *refs: _kernel(widths, n, not interpret, *refs),
                           out_shape=jax.ShapeDtypeStruct((n,), jnp.float32),
                           grid=(-(-n // BLOCK),), interpret=interpret,
@@ -147,8 +162,7 @@ def _atomic_kernel(width: int, n: int, rmax: float, compiled: bool, oz_ref, dx_r
     inb = valid[:, None] & (k >= 0) & (k < n)
     kc = k % n  # in range; unlike a clip, distinct along a candidate's beams (interpret mode's atomics need it)
     dx, dy, dz, a, sa = (plt.load(r.at[kc], mask=inb, other=0.0) for r in (dx_ref, dy_ref, dz_ref, a_ref, sa_ref))
-    exact = dict(sqrt=_sqrt_rn, div=_div_rn) if compiled else {}
-    t = L._hit_t(rx, rxe, ry, rye, cr, ch, oz_ref[0], dx, dy, dz, a, sa, **exact)
+    t = L._hit_t(rx, rxe, ry, rye, cr, ch, oz_ref[0], dx, dy, dz, a, sa, **_exact_ops(compiled))
     hit = inb & (t < rmax)
     # Float atomics: Pallas lowers them to integer min/max on the bits (for t > 0 an int32 min); its own int32
     # path mistakes a block of ints for floats (jax 0.10-0.11). +inf is a no-op for the min.
@@ -166,10 +180,10 @@ def tests_min_atomic(oz: jax.Array, beams: tuple[jax.Array, ...], far: tuple[jax
     """Per beam, the min entry t below `rmax` over the far and near tiers' tests (+inf where none), (R,): the
     same tests as `tests_min` (and `"tiered"`), one Pallas call per tier, unsorted, combined by atomic min."""
     n = beams[0].shape[0]
-    interpret = jax.default_backend() != "gpu" if interpret is None else interpret
+    interpret = _interpret(interpret)
     out = jnp.full((n,), jnp.inf, jnp.float32)
     for off, width in zip((far, near), widths, strict=True):
-        k0 = jnp.where(off[6], _SKIPPED, L.bearing_beam(off, rot))
+        k0 = _bearing_beam(off, rot)
         args = [oz[None], *beams, *off[:6], k0, out]
         out = pl.pallas_call(lambda *refs, w=width: _atomic_kernel(w, n, rmax, not interpret, *refs),
                              out_shape=jax.ShapeDtypeStruct((n,), jnp.float32), grid=(-(-k0.shape[0] // CAND),),
