@@ -202,16 +202,21 @@ def main(argv=None) -> int:
     ap.add_argument("--tag", default=None)
     ap.add_argument("--pid", action="store_true", help="also the PID references' completion over 100 fields")
     ap.add_argument("--jobs", default=None,
-                    help="only these jobs, in this order: a comma list of KIND:ENVS[:LIDAR_MODE[:planar][:binary]] "
-                         "(e.g. env_batch:8192,lidar:32768:blocks,env:8192:tiered:planar; the mode defaults to "
-                         "tiered, the robot to the wheeled one; binary: the LiDAR windows by binary search)")
+                    help="only these jobs, in this order: a comma list of "
+                         "KIND:ENVS[:LIDAR_MODE[:planar][:binary|:unrolled]] (e.g. env_batch:8192,lidar:32768:blocks,"
+                         "env:8192:tiered:planar; the mode defaults to tiered, the robot to the wheeled one; binary: "
+                         "the LiDAR windows by binary search, a while loop; unrolled: the same search unrolled)")
     ap.add_argument("--blocks-shape", default=None, help='BLOCK:CHUNK:WARPS of the "blocks" kernel (lidar_blocks.py)')
-    ap.add_argument("--atomic-shape", default=None, help='CAND:WARPS of the "atomic" kernel (lidar_blocks.py)')
+    ap.add_argument("--atomic-shape", default=None,
+                    help='FAR_CAND:FAR_WARPS:NEAR_CAND:NEAR_WARPS[:MID_CAND:MID_WARPS] of the "atomic" kernels '
+                         '(lidar_blocks.py; no MID: no middle tier)')
     args = ap.parse_args(argv)
     if args.blocks_shape:
         LB.BLOCK, LB.CHUNK, LB.NUM_WARPS = (int(v) for v in args.blocks_shape.split(":"))
     if args.atomic_shape:
-        LB.CAND, LB.ATOMIC_WARPS = (int(v) for v in args.atomic_shape.split(":"))
+        vals = [int(v) for v in args.atomic_shape.split(":")]
+        vals += [0, 4][len(vals) - 4:]  # no middle tier unless given
+        LB.FAR_CAND, LB.FAR_WARPS, LB.NEAR_CAND, LB.NEAR_WARPS, LB.MID_CAND, LB.MID_WARPS = vals
     dev = jax.devices()[0]
     tag = args.tag or re.sub(r"[^A-Za-z0-9]+", "_", getattr(dev, "device_kind", dev.platform)).strip("_")
     if args.smoke:
@@ -250,6 +255,8 @@ def main(argv=None) -> int:
             mode, planar = (rest[0] if rest else "tiered"), "planar" in rest[1:]
             if "binary" in rest[1:]:  # the windows found by jnp.searchsorted's binary search (a while loop)
                 search[len(jobs)] = "scan"
+            if "unrolled" in rest[1:]:  # the same binary search unrolled (no while loop)
+                search[len(jobs)] = "scan_unrolled"
             if kind in ("env", "env_batch"):
                 jobs.append((kind, planar, mode, int(n)))
             elif kind in LIDAR_KNOBS:

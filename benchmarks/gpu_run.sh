@@ -84,7 +84,10 @@ lidar-blocks() {  # the Pallas LiDARs: their mj_ray tests on the GPU, then issue
     --jobs ${jobs//MODE/$m}  # MODE: the swept mode
 }
 lidar-hlo() {  # the LiDAR scan's kernels, output sizes and time (issue 3: which per-test arrays hit memory)
-  step 90 python3 benchmarks/lidar_hlo.py --n-envs 8192 --lidar ${LIDAR_HLO_MODE:-tiered} --dump "$RES/hlo"
+  local mode search
+  for mode in ${LIDAR_HLO_MODE:-tiered}; do for search in ${LIDAR_HLO_SEARCH:-compare_all}; do
+    step 90 python3 benchmarks/lidar_hlo.py --n-envs 8192 --lidar $mode --window-search $search --dump "$RES/hlo"
+  done; done
 }
 lidar-blocks-sweep() {  # the blocks kernel's launch shapes beside tiered, each checked against it (issue 3)
   step ${SWEEP_LIMIT:-150} python3 benchmarks/lidar_blocks_sweep.py --n-envs ${SWEEP_ENVS:-8192} --out "$RES" \

@@ -2,11 +2,13 @@
 crop-row states and checked against it (identical hit/miss, max range difference). Issue 3's goal is 1e10
 beams/s.
 
-    python benchmarks/lidar_blocks_sweep.py --n-envs 8192 --shapes 16:32:4,32:32:4 --atomic-shapes 32:4 --out R
-    python benchmarks/lidar_blocks_sweep.py --n-envs 2 --shapes 16:32:4 --atomic-shapes 32:4 --repeats 1  # CPU
+    python benchmarks/lidar_blocks_sweep.py --n-envs 8192 --shapes 16:32:4,32:32:4 --atomic-shapes 16:4:4:4 --out R
+    python benchmarks/lidar_blocks_sweep.py --n-envs 2 --shapes 16:32:4 --atomic-shapes 16:4:4:4 --repeats 1  # CPU
 
 A "blocks" shape is BLOCK:CHUNK:WARPS (beams per program, candidates per inner step, warps), an "atomic" one
-CAND:WARPS (candidates per program, warps): lidar_blocks.py's module constants, read when the scan is traced.
+FAR_CAND:FAR_WARPS:NEAR_CAND:NEAR_WARPS[:MID_CAND:MID_WARPS] (candidates per program and warps of each tier's
+kernel; no MID, or MID_CAND 0: no middle tier): lidar_blocks.py's module constants, read when the scan is traced.
+On a GPU each row also lists its kernels' times.
 """
 
 from __future__ import annotations
@@ -23,13 +25,17 @@ import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
+from benchmarks.kernel_times import kernel_times  # noqa: E402
 from jaxrl_ag.envs.croprow import lidar as L  # noqa: E402
 from jaxrl_ag.envs.croprow import lidar_blocks as LB  # noqa: E402
 from jaxrl_ag.envs.croprow.env import CropRow  # noqa: E402
 
+ATOMIC_KEYS = ("far_cand", "far_warps", "near_cand", "near_warps", "mid_cand", "mid_warps")
 
-def timed_scan(mode: str, states, repeats: int) -> tuple[np.ndarray, float, float]:
-    """(ranges, best ms per batch of scans, compile s) of `jit(vmap(env.scan))` with this LiDAR mode."""
+
+def timed_scan(mode: str, states, repeats: int) -> tuple[np.ndarray, float, float, dict]:
+    """(ranges, best ms per batch of scans, compile s, {kernel: us} on a GPU) of `jit(vmap(env.scan))` with this
+    LiDAR mode."""
     env = CropRow(planar=True, lidar_mode=mode)
     p = env.default_params
     t0 = time.perf_counter()
@@ -41,7 +47,9 @@ def timed_scan(mode: str, states, repeats: int) -> tuple[np.ndarray, float, floa
         t0 = time.perf_counter()
         jax.block_until_ready(scan(states))
         best = min(best, time.perf_counter() - t0)
-    return np.asarray(out), 1e3 * best, compile_s
+    kernels = {k: round(us, 1) for k, us, _ in kernel_times(scan, (states,))[:6]} \
+        if jax.default_backend() == "gpu" else {}
+    return np.asarray(out), 1e3 * best, compile_s, kernels
 
 
 def correct_rows(results: list[dict]) -> list[dict]:
@@ -51,11 +59,11 @@ def correct_rows(results: list[dict]) -> list[dict]:
 
 
 def best_shapes(results: list[dict]) -> list[str]:
-    """`--blocks-shape B:C:W --atomic-shape C:W` of the fastest correct rows (either left out where none)."""
+    """`--blocks-shape B:C:W --atomic-shape FC:FW:NC:NW` of the fastest correct rows (either left out where none)."""
     rows = correct_rows(results)
     out = []
     for mode, flag, keys in (("blocks", "--blocks-shape", ("block", "chunk", "warps")),
-                             ("atomic", "--atomic-shape", ("cand", "warps"))):
+                             ("atomic", "--atomic-shape", ATOMIC_KEYS)):
         best = min((r for r in rows if r["mode"] == mode), key=lambda r: r["scan_ms"], default=None)
         if best is not None:
             out += [flag, ":".join(str(best[k]) for k in keys)]
@@ -66,7 +74,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--n-envs", type=int, default=8192)
     ap.add_argument("--shapes", default="16:32:4,16:16:4,32:32:4,32:16:4,16:32:2,64:16:4,8:32:2")
-    ap.add_argument("--atomic-shapes", default="32:4,16:2,64:4,128:4,64:8")
+    ap.add_argument("--atomic-shapes", default="16:4:4:4,16:4:4:4:8:4,8:2:4:4:8:2,16:4:8:4:16:4")
     ap.add_argument("--repeats", type=int, default=10)
     ap.add_argument("--out", type=Path, default=None)
     ap.add_argument("--best", nargs="*", type=Path, default=None,
@@ -86,12 +94,13 @@ def main(argv=None) -> int:
         jax.random.split(jax.random.key(0), args.n_envs), env.default_params)
     dev = jax.devices()[0]
     res = {"device": getattr(dev, "device_kind", dev.platform), "n_envs": args.n_envs, "rows": []}
-    ref, ms, cs = timed_scan("tiered", states, args.repeats)
-    res["rows"].append({"mode": "tiered", "scan_ms": ms, "compile_s": cs,
+    ref, ms, cs, kern = timed_scan("tiered", states, args.repeats)
+    res["rows"].append({"mode": "tiered", "scan_ms": ms, "compile_s": cs, "kernels_us": kern,
                         "rays_per_s": args.n_envs * L.N_BEAMS / (ms / 1e3)})
     print(res["rows"][-1], flush=True)
     ref_hit = ref < L.RANGE_MAX  # env.scan returns ranges in m: a miss is exactly RANGE_MAX
-    defaults = (LB.BLOCK, LB.CHUNK, LB.NUM_WARPS, LB.CAND, LB.ATOMIC_WARPS)
+    defaults = (LB.BLOCK, LB.CHUNK, LB.NUM_WARPS, LB.FAR_CAND, LB.FAR_WARPS, LB.NEAR_CAND, LB.NEAR_WARPS,
+                LB.MID_CAND, LB.MID_WARPS)
     specs = [("blocks", spec) for spec in filter(None, args.shapes.split(","))]
     specs += [("atomic", spec) for spec in filter(None, args.atomic_shapes.split(","))]
     for mode, spec in specs:
@@ -100,18 +109,20 @@ def main(argv=None) -> int:
             shape = dict(zip(("block", "chunk", "warps"), vals, strict=True))
             LB.BLOCK, LB.CHUNK, LB.NUM_WARPS = vals
         else:
-            shape = dict(zip(("cand", "warps"), vals, strict=True))
-            LB.CAND, LB.ATOMIC_WARPS = vals
+            vals += [0, 4][len(vals) - 4:]  # no middle tier unless given
+            shape = dict(zip(ATOMIC_KEYS, vals, strict=True))
+            LB.FAR_CAND, LB.FAR_WARPS, LB.NEAR_CAND, LB.NEAR_WARPS, LB.MID_CAND, LB.MID_WARPS = vals
         try:
-            out, ms, cs = timed_scan(mode, states, args.repeats)
-            row = {"mode": mode, **shape, "scan_ms": ms, "compile_s": cs,
+            out, ms, cs, kern = timed_scan(mode, states, args.repeats)
+            row = {"mode": mode, **shape, "scan_ms": ms, "compile_s": cs, "kernels_us": kern,
                    "rays_per_s": args.n_envs * L.N_BEAMS / (ms / 1e3),
                    "hit_miss_mismatches": int(((out < L.RANGE_MAX) != ref_hit).sum()),
                    "max_range_diff_m": float(np.abs(out - ref).max())}
         except Exception as e:  # noqa: BLE001 - a shape Triton rejects is a result of the sweep
             row = {"mode": mode, **shape, "error": repr(e)[:400]}
         finally:
-            LB.BLOCK, LB.CHUNK, LB.NUM_WARPS, LB.CAND, LB.ATOMIC_WARPS = defaults
+            (LB.BLOCK, LB.CHUNK, LB.NUM_WARPS, LB.FAR_CAND, LB.FAR_WARPS, LB.NEAR_CAND, LB.NEAR_WARPS,
+             LB.MID_CAND, LB.MID_WARPS) = defaults
         res["rows"].append(row)
         print(row, flush=True)
         if args.out:

@@ -21,6 +21,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
+from benchmarks.kernel_times import kernel_times, print_kernel_times  # noqa: E402
 from benchmarks.throughput_profile import computations, kernel_ops  # noqa: E402
 from jaxrl_ag.envs.croprow import lidar as L  # noqa: E402
 from jaxrl_ag.envs.croprow.env import CropRow  # noqa: E402
@@ -48,8 +49,12 @@ def main(argv=None) -> int:
     ap.add_argument("--n-envs", type=int, default=8192)
     ap.add_argument("--lidar", default="tiered")
     ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--window-search", default=None, choices=("scan", "scan_unrolled", "sort", "compare_all"),
+                    help="jnp.searchsorted's method in lidar.window (default: the library's)")
     ap.add_argument("--dump", default=None, help="write the optimised HLO text here")
     args = ap.parse_args(argv)
+    if args.window_search:
+        L.WINDOW_SEARCH = args.window_search
     env = CropRow(planar=True, lidar_mode=args.lidar)  # the scan does not depend on the robot model
     p = env.default_params
     keys = jax.random.split(jax.random.key(0), args.n_envs)
@@ -68,12 +73,15 @@ def main(argv=None) -> int:
         jax.block_until_ready(compiled(states))
         best = min(best, time.perf_counter() - t0)
     beams = args.n_envs * L.N_BEAMS
-    print(f"# {jax.devices()[0].device_kind}, jax {jax.__version__}, {args.n_envs} scans ({args.lidar}): "
+    print(f"# {jax.devices()[0].device_kind}, jax {jax.__version__}, {args.n_envs} scans ({args.lidar}, "
+          f"window search {L.WINDOW_SEARCH}): "
           f"{best * 1e3:.3f} ms, {beams / best:.3e} beams/s", flush=True)
     kernels = entry_kernels(hlo)
     print(f"## {len(kernels)} kernel-level ops in ENTRY; outputs (MB):", flush=True)
     for op, shapes, nbytes in kernels:
         print(f"   {nbytes / 1e6:10.2f}  {op:<24} {shapes}", flush=True)
+    if jax.default_backend() == "gpu":
+        print_kernel_times(kernel_times(compiled, (states,), args.repeats))
     return 0
 
 

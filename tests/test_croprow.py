@@ -185,12 +185,13 @@ def test_blocks_lidar_kernel_matches_mj_ray_and_dense(mode):
     assert n_checked >= 0.8 * 2 * per_field and n_hits > 80 * n_checked
 
 
-@pytest.mark.parametrize("mode, n_calls", [("blocks", 1), ("atomic", 2)])
+@pytest.mark.parametrize("mode, n_calls", [("blocks", 1), ("atomic", 4)])
 def test_blocks_lidar_kernel_lowers_for_cuda_to_triton(mode, n_calls):
     """The Pallas modes' CUDA lowering (the Pallas -> Triton step, which needs no GPU) builds, batched the way
-    the env batches it (vmap adds the grid axis), into one Triton kernel call ("atomic": one a tier; its masked
-    atomics exist only compiled). jax >= 0.11 asks the device
-    for its GPU model while lowering, so the lowering targets an abstract H100 (jax's AOT mechanism)."""
+    the env batches it (vmap adds the grid axis), into Triton kernel calls ("blocks": one; "atomic": the soil
+    plane and one for each of its three tiers, with the masked atomics, inline PTX and early exits that exist only
+    compiled). jax >= 0.11 asks the device for its GPU model while lowering, so the lowering targets an abstract
+    H100 (jax's AOT mechanism)."""
     from jax._src import mesh as mesh_lib
 
     from jaxrl_ag.envs.croprow import lidar_blocks
@@ -201,13 +202,15 @@ def test_blocks_lidar_kernel_lowers_for_cuda_to_triton(mode, n_calls):
     def tier(c):
         return tuple(zeros((c,)) for _ in range(6)) + (zeros((c,), bool),)
 
-    def tests_min(oz, beams, far, near, rot):
+    def tests_min(origin, beams, far, near, rot):
         if mode == "blocks":
-            return lidar_blocks.tests_min(oz, beams, far, near, rot, (16, 64), interpret=False)
-        return lidar_blocks.tests_min_atomic(oz, beams, far, near, rot, (16, 64), L.RANGE_MAX, interpret=False)
+            return lidar_blocks.tests_min(origin[2], beams, far, near, rot, (16, 64), interpret=False)
+        angles = jnp.asarray(L.beam_angles())
+        return lidar_blocks.scan_atomic(origin, rot, angles, far[:4] + far[6:], near[:4] + near[6:], (16, 64),
+                                        L.RANGE_MAX, interpret=False)
 
     scan = jax.vmap(tests_min)
-    args = (zeros(()), tuple(zeros((L.N_BEAMS,)) for _ in range(5)), tier(448), tier(80), zeros((3, 3)))
+    args = (zeros((3,)), tuple(zeros((L.N_BEAMS,)) for _ in range(5)), tier(448), tier(80), zeros((3, 3)))
     h100 = mesh_lib.AbstractDevice(device_kind="NVIDIA H100 80GB HBM3", num_cores=None, platform="cuda")
     with jax.sharding.use_abstract_mesh(jax.sharding.AbstractMesh((1,), ("x",), abstract_device=h100)):
         text = jax.jit(scan).trace(*args).lower(lowering_platforms=("cuda",)).as_text()

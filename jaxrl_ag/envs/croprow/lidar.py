@@ -226,12 +226,19 @@ def cast(origin: jax.Array, dirs: jax.Array, cand: tuple[jax.Array, ...], rmax: 
     `rmax`. Returns (R,) float32. `mode="sparse"` and `"tiered"` need the beam `angles` (R,) and the body
     rotation `rot` (3, 3); `"tiered"`, `"blocks"` and `"atomic"` (the tiered tests in Pallas kernels,
     lidar_blocks.py) also the `near` candidates (`window(f, x, TIER_NEAR_WINDOW, TIER_NEAR_REACH)`).
+    `"atomic"` computes the beam directions from `rot` and `angles` (default: `beam_angles()`) as `beam_rays`
+    does, and ignores `dirs`.
     `int_keys` picks the scatter-min's key type and `drop_misses` whether tests that cannot change the result
     skip the scatter (same result either way; speed knobs, see `_scatter_min`)."""
     if mode not in MODES:
         raise ValueError(f"unknown lidar mode {mode!r}; valid: {', '.join(MODES)}")
     if mode in TIERED_MODES and near is None:
         raise ValueError(f"lidar mode {mode!r} needs the `near` candidates")
+    if mode == "atomic":  # Pallas kernels that compute the beam directions themselves (lidar_blocks.py)
+        from jaxrl_ag.envs.croprow import lidar_blocks
+
+        angles = jnp.asarray(beam_angles(dirs.shape[0]) if angles is None else angles)
+        return lidar_blocks.scan_atomic(origin, rot, angles, cand, near, (TIER_FAR_WIDTH, sparse_width), rmax)
     oz = origin[2]
     off = _offsets(cand, origin, rmax)
     dx, dy, dz = dirs[:, 0], dirs[:, 1], dirs[:, 2]
@@ -247,12 +254,10 @@ def cast(origin: jax.Array, dirs: jax.Array, cand: tuple[jax.Array, ...], rmax: 
         t = _hit_t(rx[None], rxe[None], ry[None], rye[None], cr[None], ch[None], oz,
                    dx[:, None], dy[:, None], dz[:, None], a[:, None], sa[:, None])
         t = jnp.where(skip[None], jnp.inf, t).min(1)
-    elif mode in ("blocks", "atomic"):  # the tiered tests in Pallas kernels (lidar_blocks.py)
+    elif mode == "blocks":  # the tiered tests in a Pallas kernel (lidar_blocks.py)
         from jaxrl_ag.envs.croprow import lidar_blocks
 
-        widths = (TIER_FAR_WIDTH, sparse_width)
-        t = (lidar_blocks.tests_min(oz, beams, off, near_off, rot, widths) if mode == "blocks"
-             else lidar_blocks.tests_min_atomic(oz, beams, off, near_off, rot, widths, rmax))
+        t = lidar_blocks.tests_min(oz, beams, off, near_off, rot, (TIER_FAR_WIDTH, sparse_width))
     else:
         if mode == "sparse":
             tests = [_beam_tests(off, oz, rot, sparse_width, n, beams)]

@@ -15,21 +15,29 @@ memory before the scatter (on the CPU; `benchmarks/lidar_hlo.py` lists it), and 
 It tests every beam of a block against the whole run (masked), more tests than needed, in exchange for no
 scatter.
 
-`"atomic"` keeps the tiered kernel's grouping: one program per `CAND` candidates of a tier, each against its
-`W` beams (gathered from the beam arrays, which stay in cache), and an atomic min into the ranges for the hits
-under the range limit only (most tests miss). No sort, exactly the tiered tests.
+`"atomic"` (`scan_atomic`) keeps the tiered kernel's grouping and does the whole scan in four Pallas calls:
+- the soil plane's range of every beam, clipped to the range limit, as the starting ranges;
+- per tier (far, middle, near), one program per `FAR_CAND` (`MID_CAND`, `NEAR_CAND`) candidates, each tested
+  against its `W` beams, and an atomic min into the ranges for the hits under the range limit only (most tests
+  miss). No sort.
+The kernels take the body rotation and the beam angles' cos and sin and compute each beam's direction where
+they need it (with `mul.rn`, the bits of `lidar.beam_rays`), so no per-beam array is written between them. Each
+candidate is tested in one tier, by its distance, and a program whose candidates are all out of its tier's band
+or out of reach exits at once.
 
-Each beam meets exactly the candidates whose window covers it, so both give the min over the same tests as
-`"tiered"` (and on the CPU equal `"dense"`'s bit for bit; where float rounding differs between XLA fusions,
-`"tiered"` and `"dense"` differ by up to a few ulp). Off the GPU the kernels run in Pallas's interpret mode
-(correct, slow: use `"tiered"` on a CPU).
+Each beam meets exactly the candidates whose window covers it, so both give the min over the tests of
+`"tiered"`, and the same hits and misses. The ranges agree to a few ulp: the soil plane's division rounds
+differently between XLA fusions and the kernels (16 tilted scans on the CPU: `"tiered"`, `"dense"`, `"blocks"`
+and `"atomic"` within 4.3e-6 m of each other, at ranges near 6 m). Off the GPU the kernels run in Pallas's
+interpret mode (correct, slow: use `"tiered"` on a CPU).
 
-On one H100, 8,192 scans (benchmarks/lidar_blocks_sweep.py, seventh session): `"atomic"` 3.05 ms, `"blocks"`
-3.62 ms at BLOCK = CHUNK = 16 (5.33 at CHUNK = 32), `"tiered"` 3.44 ms: the tests are not what bounds the scan
-(see the README's crop-row section).
+On one H100, 8,192 scans (benchmarks/lidar_blocks_sweep.py, seventh session): `"blocks"` 3.62 ms at BLOCK =
+CHUNK = 16 (5.33 at CHUNK = 32), `"tiered"` 3.44 ms; eighth session: see the README's crop-row section.
 """
 
 from __future__ import annotations
+
+import math
 
 import jax
 import jax.numpy as jnp
@@ -140,53 +148,135 @@ def tests_min(oz: jax.Array, beams: tuple[jax.Array, ...], far: tuple[jax.Array,
 
 
 # --- "atomic": the tiered tests per candidate chunk, combined with atomic mins -----------------------------
-CAND = 32  # candidates per program of the "atomic" kernel, CAND x width tests (H100: 32 3.05 ms, 64 4.13)
-ATOMIC_WARPS = 4
+# Per tier, candidates per program and warps. One test is ~150 instructions with ~30 live values, so a program
+# of 4 warps holds 256-512 tests before its registers spill: at 32 candidates the near tier (64 beams each,
+# 2,048 tests a program) took 1.49 of the scan's 2.87 ms on an H100 (benchmarks/kernel_times.py, eighth session).
+FAR_CAND, FAR_WARPS = 16, 4  # far tier: 16 beams a candidate
+NEAR_CAND, NEAR_WARPS = 4, 4  # near tier: 64 beams a candidate
+# A middle tier splits the near one: its candidates from MID_REACH to lidar.TIER_NEAR_REACH get MID_WIDTH beams
+# instead of 64. By lidar.py's rule (a stalk of radius r at distance d spans asin(r/d) / ANGLE_STEP beams either
+# side of its bearing, and needs that <= W/2 - 1.5) 32 beams cover r = 1.8 cm from 0.45 m on: 9.2 <= 14.5, the
+# far tier's factor of 1.5 of margin. MID_CAND = 0 leaves it out.
+MID_WIDTH, MID_REACH = 32, 0.45  # beams, m
+MID_CAND, MID_WARPS = 8, 4
+GROUND_BLOCK = 2048  # beams per program of the ground pass (one scan; a power of two >= 1081)
 
 
-def _atomic_kernel(width: int, n: int, rmax: float, compiled: bool, oz_ref, dx_ref, dy_ref, dz_ref, a_ref, sa_ref,
-                   rx_r, rxe_r, ry_r, rye_r, r_r, h_r, k0_r, init_ref, out_ref):
-    """One program: `CAND` candidates x their `width` beams around the bearing beam k0, in registers; the hits
-    nearer than `rmax` go to the output by atomic min (the others cannot change the clipped range)."""
+def _ops(compiled: bool) -> tuple:
+    """(mul, sqrt, div) as `lidar.beam_rays` and `lidar._hit_t` round them: compiled, `mul.rn` (PTX never
+    contracts it into an FMA with the add that follows) and the correctly rounded sqrt and div; in interpret
+    mode XLA's own, each product behind an optimisation barrier (`lidar._bar`)."""
+    if compiled:
+        return _mul_rn, _sqrt_rn, _div_rn
+    return (lambda x, y: L._bar(x * y)[0]), jnp.sqrt, jnp.divide
+
+
+def _mul_rn(x, y):
+    x, y = jnp.broadcast_arrays(x, y)
+    return _ieee("mul.rn.f32 $0, $1, $2;", x, y)
+
+
+def _beam_dirs(pose_ref, ca, sa, mul) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """World beam directions (dx, dy, dz) from the body rotation in `pose_ref` [3:12] (row-major) and the beam
+    angles' cos and sin: `lidar.beam_rays`'s rot[:, 0] cos + rot[:, 1] sin, the same bits."""
+    return tuple(mul(pose_ref[3 + 3 * row], ca) + mul(pose_ref[4 + 3 * row], sa) for row in range(3))
+
+
+def _atomic_kernel(width: int, cand: int, n: int, rmax: float, band: tuple[float, float], compiled: bool,
+                   pose_ref, ca_ref, sa_ref, cx_ref, cy_ref, r_ref, h_ref, init_ref, out_ref):
+    """One program: `cand` candidates x their `width` beams around the bearing beam k0, in registers; the hits
+    nearer than `rmax` go to the output by atomic min (the others cannot change the clipped range). A candidate
+    is skipped where it cannot be hit (`lidar._offsets`: out of reach, or invalid, h < 0) and where its distance
+    from the sensor lies outside `band` (m, the tier's share: `scan_atomic`); a program whose candidates are all
+    skipped does nothing."""
     del init_ref  # aliased to out_ref
+    mul, sqrt, div = _ops(compiled)
     i = pl.program_id(0)
-    c = i * CAND + jnp.arange(CAND, dtype=jnp.int32)
-    n_cand = k0_r.shape[0]
-    valid = c < n_cand
+    c = i * cand + jnp.arange(cand, dtype=jnp.int32)
+    valid = c < cx_ref.shape[0]
 
-    def load(r, other):
-        return plt.load(r.at[pl.ds(i * CAND, CAND)], mask=valid, other=other)[:, None]
+    def load(r):
+        return plt.load(r.at[pl.ds(i * cand, cand)], mask=valid, other=0.0)
 
-    rx, rxe, ry, rye, cr, ch = (load(r, 0.0) for r in (rx_r, rxe_r, ry_r, rye_r, r_r, h_r))
-    k = load(k0_r, _SKIPPED) + jnp.arange(-(width // 2), width - width // 2, dtype=jnp.int32)[None, :]
-    inb = valid[:, None] & (k >= 0) & (k < n)
-    kc = k % n  # in range; unlike a clip, distinct along a candidate's beams (interpret mode's atomics need it)
-    dx, dy, dz, a, sa = (plt.load(r.at[kc], mask=inb, other=0.0) for r in (dx_ref, dy_ref, dz_ref, a_ref, sa_ref))
-    t = L._hit_t(rx, rxe, ry, rye, cr, ch, oz_ref[0], dx, dy, dz, a, sa, **_exact_ops(compiled))
-    hit = inb & (t < rmax)
-    # Float atomics: Pallas lowers them to integer min/max on the bits (for t > 0 an int32 min); its own int32
-    # path mistakes a block of ints for floats (jax 0.10-0.11). +inf is a no-op for the min.
-    val = jnp.where(hit, t, jnp.inf)
-    if compiled:  # the misses skip their atomics
-        plt.atomic_min(out_ref, kc, val, mask=hit)
-    else:  # interpret mode's atomic is a gather-min-scatter (no masks, and duplicate indices in one call
-        for j in range(CAND):  # would lose all but one): one candidate's distinct beams per call
-            plt.atomic_min(out_ref, kc[j], val[j])
+    cx, cy, cr, ch = (load(r) for r in (cx_ref, cy_ref, r_ref, h_ref))
+    rx, rxe = L._two_diff(cx, pose_ref[0])
+    ry, rye = L._two_diff(cy, pose_ref[1])
+    px, py = rx + rxe, ry + rye
+    d2 = px * px + py * py  # only compared with a margin: its rounding does not matter
+    live = valid & (ch >= 0) & (d2 <= (rmax + cr + 0.01) ** 2) & (d2 >= band[0] ** 2) & (d2 <= band[1] ** 2)
+
+    @pl.when(jnp.max(live.astype(jnp.int32)) > 0)
+    def _():
+        bx = mul(pose_ref[3], px) + mul(pose_ref[6], py)  # `lidar.bearing_beam`: the bearing in the body frame
+        by = mul(pose_ref[4], px) + mul(pose_ref[7], py)
+        k0 = jnp.floor((jnp.arctan2(by, bx) - L.ANGLE_MIN) / L.ANGLE_STEP + 0.5).astype(jnp.int32)
+        k = k0[:, None] + jnp.arange(-(width // 2), width - width // 2, dtype=jnp.int32)[None, :]
+        inb = live[:, None] & (k >= 0) & (k < n)
+        kc = k % n  # in range; unlike a clip, distinct along a candidate's beams (interpret mode's atomics need it)
+        ca, sa = (plt.load(r.at[kc], mask=inb, other=0.0) for r in (ca_ref, sa_ref))
+        dx, dy, dz = _beam_dirs(pose_ref, ca, sa, mul)
+        a = mul(dx, dx) + mul(dy, dy)
+        t = L._hit_t(rx[:, None], rxe[:, None], ry[:, None], rye[:, None], cr[:, None], ch[:, None], pose_ref[2],
+                     dx, dy, dz, a, sqrt(a), sqrt=sqrt, div=div)
+        hit = inb & (t < rmax)
+        # Float atomics: Pallas lowers them to integer min/max on the bits (for t > 0 an int32 min); its own int32
+        # path mistakes a block of ints for floats (jax 0.10-0.11). +inf is a no-op for the min.
+        val = jnp.where(hit, t, jnp.inf)
+        if compiled:  # the misses skip their atomics
+            plt.atomic_min(out_ref, kc, val, mask=hit)
+        else:  # interpret mode's atomic is a gather-min-scatter (no masks, and duplicate indices in one call
+            for j in range(cand):  # would lose all but one): one candidate's distinct beams per call
+                plt.atomic_min(out_ref, kc[j], val[j])
 
 
-def tests_min_atomic(oz: jax.Array, beams: tuple[jax.Array, ...], far: tuple[jax.Array, ...],
-                     near: tuple[jax.Array, ...], rot: jax.Array, widths: tuple[int, int], rmax: float,
-                     interpret: bool | None = None) -> jax.Array:
-    """Per beam, the min entry t below `rmax` over the far and near tiers' tests (+inf where none), (R,): the
-    same tests as `tests_min` (and `"tiered"`), one Pallas call per tier, unsorted, combined by atomic min."""
-    n = beams[0].shape[0]
+def _ground_kernel(n: int, rmax: float, compiled: bool, pose_ref, ca_ref, sa_ref, out_ref):
+    """Each beam's range to the soil plane z = 0 (`lidar.cast`'s t_ground), clipped to `rmax`: the scan's
+    starting value, which the tiers' hits lower."""
+    mul, _, div = _ops(compiled)
+    k = jnp.arange(GROUND_BLOCK, dtype=jnp.int32)
+    inb = k < n
+    ca, sa = (plt.load(r.at[pl.ds(0, GROUND_BLOCK)], mask=inb, other=0.0) for r in (ca_ref, sa_ref))
+    dz = _beam_dirs(pose_ref, ca, sa, mul)[2]
+    oz = pose_ref[2]
+    t = jnp.where((dz < 0) & (oz > 0), div(jnp.full_like(dz, -oz), jnp.where(dz < 0, dz, -1.0)), jnp.inf)
+    plt.store(out_ref.at[pl.ds(0, GROUND_BLOCK)], jnp.where(t < rmax, t, rmax), mask=inb)
+
+
+def scan_atomic(origin: jax.Array, rot: jax.Array, angles: jax.Array, far: tuple[jax.Array, ...],
+                near: tuple[jax.Array, ...], widths: tuple[int, int], rmax: float,
+                interpret: bool | None = None) -> jax.Array:
+    """The ranges (m) of one scan, as `lidar.cast(mode="tiered")` gives them, from four Pallas calls: the soil
+    plane, then the far, middle and near tier's tests combined by atomic min (the same tests as `"tiered"`, unsorted).
+    The beam directions are computed in the kernels from the rotation, never stored per beam. Each candidate is
+    tested in one tier only (both within 1 cm of `lidar.TIER_NEAR_REACH`): the near tier takes those nearer than
+    that (the near window holds every stalk within it), the far tier the others (its width is exact there).
+
+    `origin` (3,), `rot` (3, 3) body to world, `angles` (R,) the beams in the sensor frame; `far` and `near` the
+    `lidar.window` candidates (cx, cy, r, h, valid) of each tier; `widths` the beams each tier tests around a
+    candidate's bearing. Returns (R,) float32 in (0, rmax]. One scan; vmap it (the batch becomes a grid axis)."""
+    n = angles.shape[0]
+    if n > GROUND_BLOCK:
+        raise ValueError(f"scan_atomic takes at most {GROUND_BLOCK} beams, got {n}")
     interpret = _interpret(interpret)
-    out = jnp.full((n,), jnp.inf, jnp.float32)
-    for off, width in zip((far, near), widths, strict=True):
-        k0 = _bearing_beam(off, rot)
-        args = [oz[None], *beams, *off[:6], k0, out]
-        out = pl.pallas_call(lambda *refs, w=width: _atomic_kernel(w, n, rmax, not interpret, *refs),
-                             out_shape=jax.ShapeDtypeStruct((n,), jnp.float32), grid=(-(-k0.shape[0] // CAND),),
-                             input_output_aliases={len(args) - 1: 0}, interpret=interpret,
-                             compiler_params=plt.CompilerParams(num_warps=ATOMIC_WARPS, num_stages=1))(*args)
+    compiled = not interpret
+    pose = jnp.concatenate([origin, rot.reshape(9)]).astype(jnp.float32)
+    tables = (jnp.cos(angles), jnp.sin(angles))  # as `lidar.beam_rays` computes them
+    out = pl.pallas_call(lambda *refs: _ground_kernel(n, rmax, compiled, *refs),
+                         out_shape=jax.ShapeDtypeStruct((n,), jnp.float32), grid=(1,), interpret=interpret,
+                         compiler_params=plt.CompilerParams(num_warps=4, num_stages=1))(pose, *tables)
+    # (candidates, width, programs' candidates and warps, distance band): each candidate in one tier (two within
+    # 1 cm of a boundary)
+    near_reach = L.TIER_NEAR_REACH + 0.01
+    tiers = [(far, widths[0], FAR_CAND, FAR_WARPS, (L.TIER_NEAR_REACH - 0.01, math.inf))]
+    if MID_CAND and widths[1] > MID_WIDTH:
+        tiers += [(near, MID_WIDTH, MID_CAND, MID_WARPS, (MID_REACH - 0.01, near_reach))]
+        near_reach = MID_REACH + 0.01
+    tiers += [(near, widths[1], NEAR_CAND, NEAR_WARPS, (0.0, near_reach))]
+    for (cx, cy, cr, ch, cv), width, cand, warps, band in tiers:
+        args = [pose, *tables, cx, cy, cr, jnp.where(cv, ch, -1.0), out]
+        out = pl.pallas_call(
+            lambda *refs, w=width, c=cand, b=band: _atomic_kernel(w, c, n, rmax, b, compiled, *refs),
+            out_shape=jax.ShapeDtypeStruct((n,), jnp.float32), grid=(-(-cx.shape[0] // cand),),
+            input_output_aliases={len(args) - 1: 0}, interpret=interpret,
+            compiler_params=plt.CompilerParams(num_warps=warps, num_stages=1))(*args)
     return out
