@@ -208,15 +208,12 @@ def main(argv=None) -> int:
                          "the LiDAR windows by binary search, a while loop; unrolled: the same search unrolled)")
     ap.add_argument("--blocks-shape", default=None, help='BLOCK:CHUNK:WARPS of the "blocks" kernel (lidar_blocks.py)')
     ap.add_argument("--atomic-shape", default=None,
-                    help='FAR_CAND:FAR_WARPS:NEAR_CAND:NEAR_WARPS[:MID_CAND:MID_WARPS] of the "atomic" kernels '
-                         '(lidar_blocks.py; no MID: no middle tier)')
+                    help='FAR_CAND:FAR_WARPS:NEAR_CAND:NEAR_WARPS of the "atomic" kernels (lidar_blocks.py)')
     args = ap.parse_args(argv)
     if args.blocks_shape:
         LB.BLOCK, LB.CHUNK, LB.NUM_WARPS = (int(v) for v in args.blocks_shape.split(":"))
     if args.atomic_shape:
-        vals = [int(v) for v in args.atomic_shape.split(":")]
-        vals += [0, 4][len(vals) - 4:]  # no middle tier unless given
-        LB.FAR_CAND, LB.FAR_WARPS, LB.NEAR_CAND, LB.NEAR_WARPS, LB.MID_CAND, LB.MID_WARPS = vals
+        LB.FAR_CAND, LB.FAR_WARPS, LB.NEAR_CAND, LB.NEAR_WARPS = (int(v) for v in args.atomic_shape.split(":"))
     dev = jax.devices()[0]
     tag = args.tag or re.sub(r"[^A-Za-z0-9]+", "_", getattr(dev, "device_kind", dev.platform)).strip("_")
     if args.smoke:

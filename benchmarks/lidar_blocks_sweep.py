@@ -6,8 +6,8 @@ beams/s.
     python benchmarks/lidar_blocks_sweep.py --n-envs 2 --shapes 16:32:4 --atomic-shapes 16:4:4:4 --repeats 1  # CPU
 
 A "blocks" shape is BLOCK:CHUNK:WARPS (beams per program, candidates per inner step, warps), an "atomic" one
-FAR_CAND:FAR_WARPS:NEAR_CAND:NEAR_WARPS[:MID_CAND:MID_WARPS] (candidates per program and warps of each tier's
-kernel; no MID, or MID_CAND 0: no middle tier): lidar_blocks.py's module constants, read when the scan is traced.
+FAR_CAND:FAR_WARPS:NEAR_CAND:NEAR_WARPS (candidates per program and warps of each tier's kernel): lidar_blocks.py's
+module constants, read when the scan is traced.
 On a GPU each row also lists its kernels' times.
 """
 
@@ -30,7 +30,7 @@ from jaxrl_ag.envs.croprow import lidar as L  # noqa: E402
 from jaxrl_ag.envs.croprow import lidar_blocks as LB  # noqa: E402
 from jaxrl_ag.envs.croprow.env import CropRow  # noqa: E402
 
-ATOMIC_KEYS = ("far_cand", "far_warps", "near_cand", "near_warps", "mid_cand", "mid_warps")
+ATOMIC_KEYS = ("far_cand", "far_warps", "near_cand", "near_warps")
 
 
 def timed_scan(mode: str, states, repeats: int) -> tuple[np.ndarray, float, float, dict]:
@@ -74,7 +74,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--n-envs", type=int, default=8192)
     ap.add_argument("--shapes", default="16:32:4,16:16:4,32:32:4,32:16:4,16:32:2,64:16:4,8:32:2")
-    ap.add_argument("--atomic-shapes", default="16:4:4:4,16:4:4:4:8:4,8:2:4:4:8:2,16:4:8:4:16:4")
+    ap.add_argument("--atomic-shapes", default="16:4:4:4,8:2:4:4,16:4:8:4,16:4:2:2")
     ap.add_argument("--repeats", type=int, default=10)
     ap.add_argument("--out", type=Path, default=None)
     ap.add_argument("--best", nargs="*", type=Path, default=None,
@@ -99,8 +99,7 @@ def main(argv=None) -> int:
                         "rays_per_s": args.n_envs * L.N_BEAMS / (ms / 1e3)})
     print(res["rows"][-1], flush=True)
     ref_hit = ref < L.RANGE_MAX  # env.scan returns ranges in m: a miss is exactly RANGE_MAX
-    defaults = (LB.BLOCK, LB.CHUNK, LB.NUM_WARPS, LB.FAR_CAND, LB.FAR_WARPS, LB.NEAR_CAND, LB.NEAR_WARPS,
-                LB.MID_CAND, LB.MID_WARPS)
+    defaults = (LB.BLOCK, LB.CHUNK, LB.NUM_WARPS, LB.FAR_CAND, LB.FAR_WARPS, LB.NEAR_CAND, LB.NEAR_WARPS)
     specs = [("blocks", spec) for spec in filter(None, args.shapes.split(","))]
     specs += [("atomic", spec) for spec in filter(None, args.atomic_shapes.split(","))]
     for mode, spec in specs:
@@ -109,9 +108,8 @@ def main(argv=None) -> int:
             shape = dict(zip(("block", "chunk", "warps"), vals, strict=True))
             LB.BLOCK, LB.CHUNK, LB.NUM_WARPS = vals
         else:
-            vals += [0, 4][len(vals) - 4:]  # no middle tier unless given
             shape = dict(zip(ATOMIC_KEYS, vals, strict=True))
-            LB.FAR_CAND, LB.FAR_WARPS, LB.NEAR_CAND, LB.NEAR_WARPS, LB.MID_CAND, LB.MID_WARPS = vals
+            LB.FAR_CAND, LB.FAR_WARPS, LB.NEAR_CAND, LB.NEAR_WARPS = vals
         try:
             out, ms, cs, kern = timed_scan(mode, states, args.repeats)
             row = {"mode": mode, **shape, "scan_ms": ms, "compile_s": cs, "kernels_us": kern,
@@ -121,8 +119,7 @@ def main(argv=None) -> int:
         except Exception as e:  # noqa: BLE001 - a shape Triton rejects is a result of the sweep
             row = {"mode": mode, **shape, "error": repr(e)[:400]}
         finally:
-            (LB.BLOCK, LB.CHUNK, LB.NUM_WARPS, LB.FAR_CAND, LB.FAR_WARPS, LB.NEAR_CAND, LB.NEAR_WARPS,
-             LB.MID_CAND, LB.MID_WARPS) = defaults
+            LB.BLOCK, LB.CHUNK, LB.NUM_WARPS, LB.FAR_CAND, LB.FAR_WARPS, LB.NEAR_CAND, LB.NEAR_WARPS = defaults
         res["rows"].append(row)
         print(row, flush=True)
         if args.out:

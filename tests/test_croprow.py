@@ -185,11 +185,11 @@ def test_blocks_lidar_kernel_matches_mj_ray_and_dense(mode):
     assert n_checked >= 0.8 * 2 * per_field and n_hits > 80 * n_checked
 
 
-@pytest.mark.parametrize("mode, n_calls", [("blocks", 1), ("atomic", 4)])
+@pytest.mark.parametrize("mode, n_calls", [("blocks", 1), ("atomic", 3)])
 def test_blocks_lidar_kernel_lowers_for_cuda_to_triton(mode, n_calls):
     """The Pallas modes' CUDA lowering (the Pallas -> Triton step, which needs no GPU) builds, batched the way
     the env batches it (vmap adds the grid axis), into Triton kernel calls ("blocks": one; "atomic": the soil
-    plane and one for each of its three tiers, with the masked atomics, inline PTX and early exits that exist only
+    plane and one for each of its two tiers, with the masked atomics, inline PTX and early exits that exist only
     compiled). jax >= 0.11 asks the device for its GPU model while lowering, so the lowering targets an abstract
     H100 (jax's AOT mechanism)."""
     from jax._src import mesh as mesh_lib

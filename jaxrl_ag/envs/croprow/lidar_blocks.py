@@ -15,11 +15,10 @@ memory before the scatter (on the CPU; `benchmarks/lidar_hlo.py` lists it), and 
 It tests every beam of a block against the whole run (masked), more tests than needed, in exchange for no
 scatter.
 
-`"atomic"` (`scan_atomic`) keeps the tiered kernel's grouping and does the whole scan in four Pallas calls:
+`"atomic"` (`scan_atomic`) keeps the tiered kernel's grouping and does the whole scan in three Pallas calls:
 - the soil plane's range of every beam, clipped to the range limit, as the starting ranges;
-- per tier (far, middle, near), one program per `FAR_CAND` (`MID_CAND`, `NEAR_CAND`) candidates, each tested
-  against its `W` beams, and an atomic min into the ranges for the hits under the range limit only (most tests
-  miss). No sort.
+- per tier (far, near), one program per `FAR_CAND` (`NEAR_CAND`) candidates, each tested against its `W` beams,
+  and an atomic min into the ranges for the hits under the range limit only (most tests miss). No sort.
 The kernels take the body rotation and the beam angles' cos and sin and compute each beam's direction where
 they need it (with `mul.rn`, the bits of `lidar.beam_rays`), so no per-beam array is written between them. Each
 candidate is tested in one tier, by its distance, and a program whose candidates are all out of its tier's band
@@ -31,8 +30,8 @@ differently between XLA fusions and the kernels (16 tilted scans on the CPU: `"t
 and `"atomic"` within 4.3e-6 m of each other, at ranges near 6 m). Off the GPU the kernels run in Pallas's
 interpret mode (correct, slow: use `"tiered"` on a CPU).
 
-On one H100, 8,192 scans (benchmarks/lidar_blocks_sweep.py, seventh session): `"blocks"` 3.62 ms at BLOCK =
-CHUNK = 16 (5.33 at CHUNK = 32), `"tiered"` 3.44 ms; eighth session: see the README's crop-row section.
+On one H100, 8,192 scans, same run (benchmarks/lidar_blocks_sweep.py, eighth session): `"atomic"` 1.15 ms (7.7e9
+beams/s), `"blocks"` 3.42 ms at BLOCK = CHUNK = 16, `"tiered"` 3.31 ms.
 """
 
 from __future__ import annotations
@@ -151,14 +150,11 @@ def tests_min(oz: jax.Array, beams: tuple[jax.Array, ...], far: tuple[jax.Array,
 # Per tier, candidates per program and warps. One test is ~150 instructions with ~30 live values, so a program
 # of 4 warps holds 256-512 tests before its registers spill: at 32 candidates the near tier (64 beams each,
 # 2,048 tests a program) took 1.49 of the scan's 2.87 ms on an H100 (benchmarks/kernel_times.py, eighth session).
+# With these, one H100 (eighth session, lidar_blocks_sweep_NVIDIA_H100_session8b.json): 1.15 ms per 8,192 scans,
+# the far tier's call 483 us and the near tier's 248; 8 candidates on 2 warps (far) 1.20 ms, 32 on 4 1.23 ms. A
+# third tier (candidates 0.45-1 m against 32 beams instead of 64) was slower: 1.18 ms.
 FAR_CAND, FAR_WARPS = 16, 4  # far tier: 16 beams a candidate
 NEAR_CAND, NEAR_WARPS = 4, 4  # near tier: 64 beams a candidate
-# A middle tier splits the near one: its candidates from MID_REACH to lidar.TIER_NEAR_REACH get MID_WIDTH beams
-# instead of 64. By lidar.py's rule (a stalk of radius r at distance d spans asin(r/d) / ANGLE_STEP beams either
-# side of its bearing, and needs that <= W/2 - 1.5) 32 beams cover r = 1.8 cm from 0.45 m on: 9.2 <= 14.5, the
-# far tier's factor of 1.5 of margin. MID_CAND = 0 leaves it out.
-MID_WIDTH, MID_REACH = 32, 0.45  # beams, m
-MID_CAND, MID_WARPS = 8, 4
 GROUND_BLOCK = 2048  # beams per program of the ground pass (one scan; a power of two >= 1081)
 
 
@@ -245,8 +241,8 @@ def _ground_kernel(n: int, rmax: float, compiled: bool, pose_ref, ca_ref, sa_ref
 def scan_atomic(origin: jax.Array, rot: jax.Array, angles: jax.Array, far: tuple[jax.Array, ...],
                 near: tuple[jax.Array, ...], widths: tuple[int, int], rmax: float,
                 interpret: bool | None = None) -> jax.Array:
-    """The ranges (m) of one scan, as `lidar.cast(mode="tiered")` gives them, from four Pallas calls: the soil
-    plane, then the far, middle and near tier's tests combined by atomic min (the same tests as `"tiered"`, unsorted).
+    """The ranges (m) of one scan, as `lidar.cast(mode="tiered")` gives them, from three Pallas calls: the soil
+    plane, then the far and the near tier's tests combined by atomic min (the same tests as `"tiered"`, unsorted).
     The beam directions are computed in the kernels from the rotation, never stored per beam. Each candidate is
     tested in one tier only (both within 1 cm of `lidar.TIER_NEAR_REACH`): the near tier takes those nearer than
     that (the near window holds every stalk within it), the far tier the others (its width is exact there).
@@ -264,14 +260,10 @@ def scan_atomic(origin: jax.Array, rot: jax.Array, angles: jax.Array, far: tuple
     out = pl.pallas_call(lambda *refs: _ground_kernel(n, rmax, compiled, *refs),
                          out_shape=jax.ShapeDtypeStruct((n,), jnp.float32), grid=(1,), interpret=interpret,
                          compiler_params=plt.CompilerParams(num_warps=4, num_stages=1))(pose, *tables)
-    # (candidates, width, programs' candidates and warps, distance band): each candidate in one tier (two within
-    # 1 cm of a boundary)
-    near_reach = L.TIER_NEAR_REACH + 0.01
-    tiers = [(far, widths[0], FAR_CAND, FAR_WARPS, (L.TIER_NEAR_REACH - 0.01, math.inf))]
-    if MID_CAND and widths[1] > MID_WIDTH:
-        tiers += [(near, MID_WIDTH, MID_CAND, MID_WARPS, (MID_REACH - 0.01, near_reach))]
-        near_reach = MID_REACH + 0.01
-    tiers += [(near, widths[1], NEAR_CAND, NEAR_WARPS, (0.0, near_reach))]
+    # (candidates, width, programs' candidates and warps, distance band): each candidate in one tier (both within
+    # 1 cm of the boundary)
+    tiers = [(far, widths[0], FAR_CAND, FAR_WARPS, (L.TIER_NEAR_REACH - 0.01, math.inf)),
+             (near, widths[1], NEAR_CAND, NEAR_WARPS, (0.0, L.TIER_NEAR_REACH + 0.01))]
     for (cx, cy, cr, ch, cv), width, cand, warps, band in tiers:
         args = [pose, *tables, cx, cy, cr, jnp.where(cv, ch, -1.0), out]
         out = pl.pallas_call(
