@@ -147,7 +147,7 @@ def _hit_t(rx, rxe, ry, rye, cr, ch, ox_z, dx, dy, dz, a, sa, sqrt=jnp.sqrt, div
     return jnp.where(ok, t, jnp.inf)
 
 
-WINDOW_SEARCH = "compare_all"  # jnp.searchsorted's method in `window` (read when traced; "scan" for benchmarks)
+WINDOW_SEARCH = "compare_all"  # jnp.searchsorted's method in `window` (read when traced; benchmarks set others)
 
 
 def window(f: Field, x0: jax.Array, size: int, reach: float) -> tuple[jax.Array, ...]:
@@ -156,7 +156,8 @@ def window(f: Field, x0: jax.Array, size: int, reach: float) -> tuple[jax.Array,
         # The count of stalks left of x0 - reach (the same index as a binary search, the rows being sorted),
         # as one fused compare-and-sum. The default binary search compiles to a while loop of 11 sequential
         # iterations of small kernels (twice per scan, once per contact check; benchmarks/lidar_hlo.py on an
-        # H100). Same ranges and the same CPU time (1,024 scans, 2 cores); not yet timed on a GPU.
+        # H100). Same ranges; on one H100 the wheeled env at 8,192 ran 992k steps/s with it, 934k with the binary
+        # search (croprow_NVIDIA_H100_window_search_session8a.json).
         i0 = jnp.searchsorted(row_x, x0 - reach, method=WINDOW_SEARCH).astype(jnp.int32)
         i0 = jnp.clip(i0, 0, row_x.shape[0] - size)
         return tuple(jax.lax.dynamic_slice(a, (i0,), (size,)) for a in (row_x, row_y, row_r, row_h, row_v))

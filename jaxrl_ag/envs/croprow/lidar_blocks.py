@@ -62,11 +62,6 @@ def _interpret(interpret: bool | None) -> bool:
     return jax.default_backend() != "gpu" if interpret is None else interpret
 
 
-def _exact_ops(compiled: bool) -> dict:
-    """`lidar._hit_t`'s sqrt and div: correctly rounded PTX when compiled, XLA's own in interpret mode."""
-    return dict(sqrt=_sqrt_rn, div=_div_rn) if compiled else {}
-
-
 def _runs(off: tuple[jax.Array, ...], rot: jax.Array, width: int, n: int) -> list[jax.Array]:
     """The tier's candidate fields (rx, rxe, ry, rye, r, h) and bearing beam k0 (`_bearing_beam`), sorted by k0,
     then each block's [lo, hi)."""
@@ -125,9 +120,10 @@ def _kernel(widths: tuple[int, int], n: int, compiled: bool, oz_ref, dx_ref, dy_
     in_scan = k < n
     beams = tuple(plt.load(r.at[pl.ds(m * BLOCK, BLOCK)], mask=in_scan, other=0.0)[None, :]
                   for r in (dx_ref, dy_ref, dz_ref, a_ref, sa_ref))
+    _, sqrt, div = _ops(compiled)
     best = jnp.full((BLOCK,), jnp.inf, jnp.float32)
     for tier, width in zip((tiers[:9], tiers[9:]), widths, strict=True):
-        best = _tier_min(best, tier, width, m, k, beams, oz_ref[0], _exact_ops(compiled))
+        best = _tier_min(best, tier, width, m, k, beams, oz_ref[0], dict(sqrt=sqrt, div=div))
     plt.store(out_ref.at[pl.ds(m * BLOCK, BLOCK)], best, mask=in_scan)
 
 
@@ -234,7 +230,7 @@ def _ground_kernel(n: int, rmax: float, compiled: bool, pose_ref, ca_ref, sa_ref
     ca, sa = (plt.load(r.at[pl.ds(0, GROUND_BLOCK)], mask=inb, other=0.0) for r in (ca_ref, sa_ref))
     dz = _beam_dirs(pose_ref, ca, sa, mul)[2]
     oz = pose_ref[2]
-    t = jnp.where((dz < 0) & (oz > 0), div(jnp.full_like(dz, -oz), jnp.where(dz < 0, dz, -1.0)), jnp.inf)
+    t = jnp.where((dz < 0) & (oz > 0), div(-oz, jnp.where(dz < 0, dz, -1.0)), jnp.inf)
     plt.store(out_ref.at[pl.ds(0, GROUND_BLOCK)], jnp.where(t < rmax, t, rmax), mask=inb)
 
 
