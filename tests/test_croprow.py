@@ -57,6 +57,28 @@ def test_field_ranges_sorted_and_soil_slope():
     assert not np.array_equal(np.asarray(_field(4).x), np.asarray(a.x))
 
 
+@pytest.mark.parametrize("along_jitter", [0.0, 0.6, 0.999])
+def test_first_stalk_is_searchsorted(along_jitter):
+    """`lidar.first_stalk` (the windows' O(1) search, from the field's layout) == jnp.searchsorted for queries all
+    along and beyond the rows, on and just past stalks, at jitters up to the limit."""
+    p = F.FieldParams(along_jitter=along_jitter)
+    fs = jax.vmap(lambda k: F.sample_field(k, p, ROW, NMAX))(jax.random.split(jax.random.key(5), 64))
+    np.testing.assert_array_equal(np.asarray(fs.count), np.asarray(fs.valid).sum(-1))
+    q = jnp.asarray(np.random.default_rng(1).uniform(-10.0, ROW + 20.0, (64, 48)), jnp.float32)
+    q = q.at[:, :8].set(fs.x[:, 0, 100:108]).at[:, 8:16].set(jnp.nextafter(fs.x[:, 3, 400:408], jnp.inf))
+    q = q.at[:, 16].set(jnp.max(jnp.where(fs.valid[:, 2], fs.x[:, 2], -1.0), -1))  # the last stalk of a row
+
+    def per_field(f, qs):
+        def per_row(row_x, count):
+            return (jax.vmap(lambda t: L.first_stalk(row_x, t, f.density, count))(qs),
+                    jnp.searchsorted(row_x, qs).astype(jnp.int32))
+        return jax.vmap(per_row)(f.x, f.count)
+
+    fast, ref = jax.jit(jax.vmap(per_field))(fs, q)
+    chex.assert_shape(fast, (64, F.N_ROWS, 48))
+    np.testing.assert_array_equal(np.asarray(fast), np.asarray(ref))
+
+
 def _rays_and_candidates(f, pose, window=128):
     """For one pose (x, y, z, yaw, pitch, roll): rotation, beam origin and directions, far and near stalks."""
     rot = L.rotation(pose[3], pose[4], pose[5])
@@ -141,6 +163,50 @@ def test_lidar_matches_mujoco_mj_ray_1000_poses(scan_fn):
     assert n_hits > 100_000 and n_ground > 1000  # the test exercised stalks and tilted beams hitting soil
 
 
+def test_windowed_kernels_exact_at_large_tilt(scan_fn):
+    """Tilted by up to tilt_max on both axes (0.35 rad from the vertical), the beam plane crosses a stalk several
+    beams off the stalk's projected bearing. The windowed kernels centre each stalk's beams on the crossing point
+    (`lidar.crossing_bearing`), so "sparse", "tiered", "blocks" and "atomic" keep "dense"'s hits and ranges (dense
+    is checked against mj_ray above) on 32 such poses, where projected bearings would miss hits."""
+    from jaxrl_ag.envs.croprow import lidar_blocks
+
+    rng = np.random.default_rng(11)
+    f = _field(300)
+    n = 32
+    poses = _poses(rng, f, n)
+    poses[:, 4:6] = rng.choice([-1.0, 1.0], (n, 2)) * rng.uniform(0.15, 0.25, (n, 2))
+
+    def pallas(pose, mode):
+        rot, o, dirs, cand, near = _rays_and_candidates(f, pose, window=112)
+        return L.cast(o, dirs, cand, mode=mode, rot=rot, near=near)
+
+    origins, _, dense, sparse, _, tiered, _ = (np.asarray(a) for a in scan_fn(f, jnp.asarray(poses)))
+    outs = {"sparse": sparse, "tiered": tiered}
+    for mode in ("blocks", "atomic"):
+        outs[mode] = np.asarray(jax.jit(jax.vmap(functools.partial(pallas, mode=mode)))(jnp.asarray(poses)))
+    xs, ys = np.asarray(f.x)[np.asarray(f.valid)], np.asarray(f.y)[np.asarray(f.valid)]
+    n_checked, shift_beams = 0, 0.0
+    for i in range(n):
+        dist = np.hypot(xs - origins[i, 0], ys - origins[i, 1])
+        if dist.min() <= 0.16:  # the tilted near tier's exact domain (lidar.py: 0.15 m)
+            continue
+        hit = dense[i] < L.RANGE_MAX
+        for mode, out in outs.items():
+            np.testing.assert_array_equal(out[i] < L.RANGE_MAX, hit, err_msg=f"{mode} hit/miss, pose {i}")
+            np.testing.assert_allclose(out[i][hit], dense[i][hit], atol=2e-6, err_msg=f"{mode} ranges, pose {i}")
+        # how far the crossing bearing lies from the projected one, for the stalks in reach (float64)
+        rot = np.asarray(L.rotation(*(jnp.asarray(poses[i, k]) for k in (3, 4, 5))), np.float64)
+        near = dist < L.RANGE_MAX
+        p = np.stack([xs[near] - origins[i, 0], ys[near] - origins[i, 1], np.zeros(near.sum())])
+        b = rot.T @ p
+        c = b - b[2] / rot[2, 2] * rot[2][:, None]
+        diff = np.angle(np.exp(1j * (np.arctan2(c[1], c[0]) - np.arctan2(b[1], b[0]))))
+        shift_beams = max(shift_beams, float(np.abs(diff).max()) / L.ANGLE_STEP)
+        n_checked += 1
+    assert n_checked >= 16 and lidar_blocks.FAR_WIDTHS > 1 and lidar_blocks.NEAR_WIDTHS > 1
+    assert shift_beams > 4  # beyond the far tier's slack around a projected bearing (6.5 - 4.1 beams at 1 m)
+
+
 @pytest.mark.parametrize("mode", ["blocks", "atomic"])
 def test_blocks_lidar_kernel_matches_mj_ray_and_dense(mode):
     """The Pallas modes (the tiered tests fused into Pallas kernels, lidar_blocks.py; interpret mode off the
@@ -189,9 +255,9 @@ def test_blocks_lidar_kernel_matches_mj_ray_and_dense(mode):
 def test_blocks_lidar_kernel_lowers_for_cuda_to_triton(mode, n_calls):
     """The Pallas modes' CUDA lowering (the Pallas -> Triton step, which needs no GPU) builds, batched the way
     the env batches it (vmap adds the grid axis), into Triton kernel calls ("blocks": one; "atomic": the soil
-    plane and one for each of its two tiers, with the masked atomics, inline PTX and early exits that exist only
-    compiled). jax >= 0.11 asks the device for its GPU model while lowering, so the lowering targets an abstract
-    H100 (jax's AOT mechanism)."""
+    plane and one for each of its two tiers, with the masked atomics, inline PTX, early exits and per-program
+    widths that exist only compiled). jax >= 0.11 asks the device for its GPU model while lowering,
+    so the lowering targets an abstract H100 (jax's AOT mechanism)."""
     from jax._src import mesh as mesh_lib
 
     from jaxrl_ag.envs.croprow import lidar_blocks

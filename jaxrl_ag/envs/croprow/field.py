@@ -84,6 +84,7 @@ class Field:
     wave_phase: jax.Array  # rad
     wave_amp: jax.Array  # m
     rms_slope: jax.Array  # rad, atan of the RMS gradient
+    count: jax.Array  # (N_ROWS,) int32, valid stalks per row (the first `count` slots)
 
 
 def max_per_row(row_length: float, density_max: float) -> int:
@@ -127,7 +128,7 @@ def sample_field(key: jax.Array, p: FieldParams, row_length: float, n_max: int) 
     slope = u(jax.random.fold_in(key, 11), 0.0, 1.0) * jnp.deg2rad(p.soil_rms_slope_max_deg)
     amp = jnp.tan(slope) / jnp.sqrt(jnp.sum(kmag**2) / 2.0)
     return Field(x, y, r, h, valid, spacing, density, plant_h, kmag * jnp.cos(ang), kmag * jnp.sin(ang), phase,
-                 jnp.full((N_WAVES,), amp), slope)
+                 jnp.full((N_WAVES,), amp), slope, valid.sum(-1).astype(jnp.int32))
 
 
 def _sum_waves(a: jax.Array) -> jax.Array:

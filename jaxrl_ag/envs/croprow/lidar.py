@@ -20,8 +20,8 @@ Two kernels give identical ranges where both apply:
 - `"dense"`: beams x candidates (1081 x 4*window tests per scan), branch-free, GPU-friendly.
 - `"sparse"`: per stalk, only the `sparse_width` beams around its bearing (a stalk at distance d and radius
   r spans asin(r/d) rad, a few beams), combined with a scatter-min: ~1081*4*window/`sparse_width` times
-  fewer tests. Exact while every stalk is farther than r_max / sin(sparse_width/2 * pi/720) from the sensor
-  (0.13 m for 2 x 32 beams and 1.8 cm stalks: closer than that the chassis already touches the stalk).
+  fewer tests. Exact while every stalk is farther than r_max / (cos(tilt) sin((sparse_width/2 - 1.5) pi/720))
+  from the sensor (0.15 m for 2 x 32 beams, 1.8 cm stalks and a tilt of `TILT_EXACT`; see `TIER_FAR_WIDTH`).
 - `"tiered"`: `"sparse"` with the width set by distance: every candidate gets `TIER_FAR_WIDTH` beams (enough
   from `TIER_NEAR_REACH` on, for stalks up to `TIER_RADIUS_MAX`), and the stalks of a second, short window
   around the sensor (`TIER_NEAR_WINDOW` per row, all those within `TIER_NEAR_REACH`) get `sparse_width`.
@@ -45,10 +45,12 @@ N_BEAMS = 1081
 ANGLE_MIN = -3 * math.pi / 4
 ANGLE_STEP = math.pi / 720
 RANGE_MAX = 6.0
-# "tiered" kernel (see the module docstring). A stalk of radius r at distance d spans asin(r/d) / ANGLE_STEP
-# beams either side of its bearing, which lies within half a beam of the nearest beam k0; beams k0 - W/2 ..
-# k0 + W/2 - 1 cover it while asin(r/d) / ANGLE_STEP <= W/2 - 1.5. At W = 16, r = 1.8 cm, d = 1 m that is
-# 4.1 <= 6.5 beams: a factor 1.5 of margin for the beam plane's tilt.
+# "tiered" kernel (see the module docstring). The beam plane, tilted by tau, cuts a stalk of radius r in an
+# ellipse of semi-axes up to r / cos(tau) around the point where it crosses the stalk's axis, at distance >= d (the
+# horizontal distance), whose bearing (`crossing_bearing`) lies within half a beam of beam k0. The ellipse spans
+# at most asin(r / (d cos tau)) / ANGLE_STEP beams either side, so beams k0 - W/2 .. k0 + W/2 - 1 cover it while
+# that is <= W/2 - 1.5. The tiers are exact up to tau = TILT_EXACT: at W = 16, r = 1.8 cm, d = 1 m, 4.7 <= 6.5.
+TILT_EXACT = 0.5  # rad, angle of the body z axis from the vertical (the env ends episodes at 0.25 on each axis)
 TIER_FAR_WIDTH = 16
 TIER_NEAR_REACH = 1.0  # m
 TIER_RADIUS_MAX = 0.018  # m, the largest stalk radius the far tier is exact for (CropRowParams default)
@@ -147,21 +149,38 @@ def _hit_t(rx, rxe, ry, rye, cr, ch, ox_z, dx, dy, dz, a, sa, sqrt=jnp.sqrt, div
     return jnp.where(ok, t, jnp.inf)
 
 
-WINDOW_SEARCH = "compare_all"  # jnp.searchsorted's method in `window` (read when traced; benchmarks set others)
+# How `window` finds a row's first stalk: "pitch" (`first_stalk`, O(1)) or a jnp.searchsorted method (read when
+# traced; benchmarks set others). jnp.searchsorted's default binary search compiles to a while loop of 11
+# sequential iterations of small kernels (twice per scan, once per contact check; benchmarks/lidar_hlo.py on an
+# H100); its "compare_all" reads every stalk of the row: the wheeled env at 8,192 on one H100 ran 992k steps/s
+# with it, 934k with the binary search (croprow_NVIDIA_H100_window_search_session8a.json), and in the LiDAR alone
+# it took 55 of 1,140 us (kernel_times.py, eighth session).
+WINDOW_SEARCH = "pitch"
+
+
+def first_stalk(row_x: jax.Array, q: jax.Array, density: jax.Array, count: jax.Array) -> jax.Array:
+    """The number of stalks of a `field.sample_field` row with x < q, as `jnp.searchsorted(row_x, q)`, from 5 of
+    them: there stalk i lies within ((i + 1/2) +- along_jitter/2) / density, along_jitter < 1, so strictly between
+    i and i + 1 pitches. Every stalk below floor(q density) - 2 lies left of q and every one from floor(q density)
+    + 3 right of it (2 pitches of margin for rounding), so only the 5 between are compared; past the row's last
+    valid stalk (`count`) the slots hold PAD_X (q must lie below it). `row_x` (S,) sorted, the rest scalars; returns
+    int32."""
+    j = jnp.clip(jnp.floor(q * density).astype(jnp.int32) - 2, 0, row_x.shape[0] - 5)
+    between = jax.lax.dynamic_slice(row_x, (j,), (5,))
+    return jnp.minimum(j + jnp.sum(between < q, dtype=jnp.int32), count)
 
 
 def window(f: Field, x0: jax.Array, size: int, reach: float) -> tuple[jax.Array, ...]:
     """The `size` stalks per row from the first with x >= x0 - reach: (cx, cy, r, h, valid), each (4*size,)."""
-    def one(row_x, row_y, row_r, row_h, row_v):
-        # The count of stalks left of x0 - reach (the same index as a binary search, the rows being sorted),
-        # as one fused compare-and-sum. The default binary search compiles to a while loop of 11 sequential
-        # iterations of small kernels (twice per scan, once per contact check; benchmarks/lidar_hlo.py on an
-        # H100). Same ranges; on one H100 the wheeled env at 8,192 ran 992k steps/s with it, 934k with the binary
-        # search (croprow_NVIDIA_H100_window_search_session8a.json).
-        i0 = jnp.searchsorted(row_x, x0 - reach, method=WINDOW_SEARCH).astype(jnp.int32)
+    def one(row_x, row_y, row_r, row_h, row_v, count):
+        q = x0 - reach
+        if WINDOW_SEARCH == "pitch":
+            i0 = first_stalk(row_x, q, f.density, count)
+        else:
+            i0 = jnp.searchsorted(row_x, q, method=WINDOW_SEARCH).astype(jnp.int32)
         i0 = jnp.clip(i0, 0, row_x.shape[0] - size)
         return tuple(jax.lax.dynamic_slice(a, (i0,), (size,)) for a in (row_x, row_y, row_r, row_h, row_v))
-    cols = jax.vmap(one)(f.x, f.y, f.r, f.h, f.valid)
+    cols = jax.vmap(one)(f.x, f.y, f.r, f.h, f.valid, f.count)
     return tuple(c.reshape(N_ROWS * size) for c in cols)
 
 
@@ -174,13 +193,35 @@ def _offsets(cand: tuple[jax.Array, ...], origin: jax.Array, rmax: float) -> tup
     return rx, rxe, ry, rye, cr, ch, (jnp.abs(rx) > rmax + cr + 0.01) | ~cv
 
 
+def min_distance(width: int, r: float = TIER_RADIUS_MAX, tilt: float = TILT_EXACT) -> float:
+    """The least horizontal distance (m) from the sensor at which `width` beams around a stalk's bearing beam cover
+    a stalk of radius `r` (m) with the beam plane tilted up to `tilt` (rad): the rule of `TIER_FAR_WIDTH`. For
+    r = 1.8 cm, tilt 0.5 rad: 8 beams 1.88 m, 16 0.72 m, 32 0.32 m, 64 0.15 m."""
+    half = width // 2 - 1.5
+    if half <= 0:
+        raise ValueError(f"a window of {width} beams covers no stalk")
+    return r / (math.cos(tilt) * math.sin(half * ANGLE_STEP))
+
+
+def crossing_bearing(px: jax.Array, py: jax.Array, rot_at, mul=jnp.multiply) -> jax.Array:
+    """Body-frame bearing (rad) of the point where a vertical stalk at horizontal offset (px, py) (m) from the
+    sensor crosses the beam plane (body z = 0); `rot_at(i, j)` gives the body-to-world rotation's element (i, j).
+
+    Tilted by tau, the plane meets the stalk's line off the line's projection onto it, by up to tau^2 / 2 rad in
+    bearing (0.03 rad, 7 beams, at tilt_max = 0.25 rad on both axes), so the tiers' windows are centred here."""
+    bx = mul(rot_at(0, 0), px) + mul(rot_at(1, 0), py)  # the offset in the body frame, R^T (px, py, 0)
+    by = mul(rot_at(0, 1), px) + mul(rot_at(1, 1), py)
+    bz = mul(rot_at(0, 2), px) + mul(rot_at(1, 2), py)
+    s = bz / jnp.maximum(rot_at(2, 2), 0.1)  # the line p_b + s R^T e_z crosses z = 0 at s = -bz / R22
+    return jnp.arctan2(by - mul(s, rot_at(2, 1)), bx - mul(s, rot_at(2, 0)))
+
+
 def bearing_beam(off: tuple[jax.Array, ...], rot: jax.Array) -> jax.Array:
-    """Index of the beam nearest each candidate's bearing in the body frame (may lie outside [0, R)), (C,)."""
+    """Index of the beam nearest each candidate's `crossing_bearing` (may lie outside [0, R)), (C,) int32. Its
+    rounding does not matter: the tiers' widths leave beams of slack (`TIER_FAR_WIDTH`)."""
     rx, rxe, ry, rye = off[:4]
-    px, py = rx + rxe, ry + rye
-    b1, b2, b3, b4 = _bar(rot[0, 0] * px, rot[1, 0] * py, rot[0, 1] * px, rot[1, 1] * py)
-    bx, by = b1 + b2, b3 + b4
-    return jnp.round((jnp.arctan2(by, bx) - ANGLE_MIN) / ANGLE_STEP).astype(jnp.int32)
+    bearing = crossing_bearing(rx + rxe, ry + rye, lambda i, j: rot[i, j])
+    return jnp.floor((bearing - ANGLE_MIN) / ANGLE_STEP + 0.5).astype(jnp.int32)
 
 
 def _beam_tests(off, oz, rot, width: int, n: int, beams) -> tuple[jax.Array, jax.Array]:
