@@ -32,23 +32,38 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxrl_ag.core import AutoReset, BatchAutoReset
-from jaxrl_ag.envs.croprow import lidar as L
-from jaxrl_ag.envs.croprow import lidar_blocks as LB
-from jaxrl_ag.envs.croprow import mjcf as M
-from jaxrl_ag.envs.croprow.env import CropRow
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from benchmarks.lidar_blocks_sweep import set_atomic_shape  # noqa: E402
+from jaxrl_ag.core import AutoReset, BatchAutoReset  # noqa: E402
+from jaxrl_ag.envs.croprow import lidar as L  # noqa: E402
+from jaxrl_ag.envs.croprow import lidar_blocks as LB  # noqa: E402
+from jaxrl_ag.envs.croprow import mjcf as M  # noqa: E402
+from jaxrl_ag.envs.croprow.env import CropRow  # noqa: E402
 
 
 def _block(x):
     return jax.block_until_ready(x)
 
 
-def env_throughput(env, n_envs: int, steps: int, repeats: int = 3, max_resets: int | None = None) -> dict:
+SPREAD_END = 10.0  # m: with `spread`, episodes start at x0 ~ U(0, row length - SPREAD_END)
+
+
+def bench_params(env, spread: bool):
+    """The env's default params; with `spread`, episodes start anywhere along the row instead of in its first
+    4 m (the thesis's start), as a training batch's robots are spread once their first episodes have ended. The
+    LiDAR then sees stalks behind the robot as well, which the "atomic" kernels partly skip (out of view)."""
+    p = env.default_params
+    return p.replace(x0_max=env.row_length - SPREAD_END) if spread else p
+
+
+def env_throughput(env, n_envs: int, steps: int, repeats: int = 3, max_resets: int | None = None,
+                   spread: bool = False) -> dict:
     """Env steps/s of AutoReset(env) with random actions (or, with `max_resets`, of
     `BatchAutoReset(env, n_envs, max_resets)`, which gives the same results); compile timed apart."""
     wrapped = AutoReset(env)
     batched = BatchAutoReset(env, n_envs, max_resets) if max_resets else None
-    p = env.default_params
+    p = bench_params(env, spread)
 
     @jax.jit
     def init(key):
@@ -88,11 +103,11 @@ def env_throughput(env, n_envs: int, steps: int, repeats: int = 3, max_resets: i
     return out
 
 
-def lidar_throughput(env, n_envs: int, repeats: int = 5, **knobs) -> dict:
-    """LiDAR scans alone (`env.scan` over a batch of reset states): ms per batch and rays/s. `knobs` are
-    lidar.cast's speed knobs (`int_keys=False`: the float-keyed scatter-min; `drop_misses=True`: only the
-    tests under 6 m scattered); the ranges are the same."""
-    p = env.default_params
+def lidar_throughput(env, n_envs: int, repeats: int = 5, spread: bool = False, **knobs) -> dict:
+    """LiDAR scans alone (`env.scan` over a batch of reset states, `bench_params`): ms per batch and rays/s.
+    `knobs` are lidar.cast's speed knobs (`int_keys=False`: the float-keyed scatter-min; `drop_misses=True`: only
+    the tests under 6 m scattered); the ranges are the same."""
+    p = bench_params(env, spread)
     _, states = jax.jit(jax.vmap(env.reset, in_axes=(0, None)))(jax.random.split(jax.random.key(0), n_envs), p)
     cast = L.cast
     L.cast = functools.partial(cast, **knobs)  # env.scan passes no knobs: set them for this trace
@@ -195,6 +210,10 @@ def _safe(fn, *a, **kw):
         return {"error": f"{type(e).__name__}: {msg}"}
 
 
+def _starts(row: dict) -> str:
+    return f"whole row (x0 < end - {SPREAD_END:g} m)" if row.get("spread") else "first 4 m"
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--smoke", action="store_true", help="tiny sizes (CPU check of the script)")
@@ -203,17 +222,20 @@ def main(argv=None) -> int:
     ap.add_argument("--pid", action="store_true", help="also the PID references' completion over 100 fields")
     ap.add_argument("--jobs", default=None,
                     help="only these jobs, in this order: a comma list of "
-                         "KIND:ENVS[:LIDAR_MODE[:planar][:binary|:unrolled]] (e.g. env_batch:8192,lidar:32768:blocks,"
-                         "env:8192:tiered:planar; the mode defaults to tiered, the robot to the wheeled one; binary: "
-                         "the LiDAR windows by binary search, a while loop; unrolled: the same search unrolled)")
+                         "KIND:ENVS[:LIDAR_MODE[:planar][:spread][:binary|:unrolled|:compare_all]] (e.g. "
+                         "env_batch:8192,lidar:32768:blocks,env:8192:tiered:planar; the mode defaults to tiered, the "
+                         "robot to the wheeled one; spread: episodes start anywhere along the row; binary: the LiDAR "
+                         "windows by binary search, a while loop; unrolled: the same search unrolled; compare_all: "
+                         "every stalk compared; default: lidar.WINDOW_SEARCH)")
     ap.add_argument("--blocks-shape", default=None, help='BLOCK:CHUNK:WARPS of the "blocks" kernel (lidar_blocks.py)')
     ap.add_argument("--atomic-shape", default=None,
-                    help='FAR_CAND:FAR_WARPS:NEAR_CAND:NEAR_WARPS of the "atomic" kernels (lidar_blocks.py)')
+                    help='FAR_CAND:FAR_WARPS:NEAR_CAND:NEAR_WARPS[:FAR_WIDTHS:NEAR_WIDTHS[:EXACT]] of the "atomic" '
+                         'kernels (lidar_blocks.py)')
     args = ap.parse_args(argv)
     if args.blocks_shape:
         LB.BLOCK, LB.CHUNK, LB.NUM_WARPS = (int(v) for v in args.blocks_shape.split(":"))
     if args.atomic_shape:
-        LB.FAR_CAND, LB.FAR_WARPS, LB.NEAR_CAND, LB.NEAR_WARPS = (int(v) for v in args.atomic_shape.split(":"))
+        set_atomic_shape(args.atomic_shape)
     dev = jax.devices()[0]
     tag = args.tag or re.sub(r"[^A-Za-z0-9]+", "_", getattr(dev, "device_kind", dev.platform)).strip("_")
     if args.smoke:
@@ -249,20 +271,25 @@ def main(argv=None) -> int:
         jobs = []
         for spec in filter(None, args.jobs.split(",")):
             kind, n, *rest = spec.split(":")
-            mode, planar = (rest[0] if rest else "tiered"), "planar" in rest[1:]
+            mode, planar, spread = (rest[0] if rest else "tiered"), "planar" in rest[1:], "spread" in rest[1:]
             if "binary" in rest[1:]:  # the windows found by jnp.searchsorted's binary search (a while loop)
                 search[len(jobs)] = "scan"
             if "unrolled" in rest[1:]:  # the same binary search unrolled (no while loop)
                 search[len(jobs)] = "scan_unrolled"
+            if "compare_all" in rest[1:]:  # every stalk of the row compared (the default before "pitch")
+                search[len(jobs)] = "compare_all"
             if kind in ("env", "env_batch"):
-                jobs.append((kind, planar, mode, int(n)))
+                jobs.append((kind, planar, mode, int(n), spread))
             elif kind in LIDAR_KNOBS:
-                jobs.append((kind, mode, int(n)))
+                jobs.append((kind, mode, int(n), spread))
             elif kind == "mjx_ray":
                 jobs.append((kind, planar, int(n)))
             else:
                 ap.error(f"unknown job kind {kind!r} in {spec!r}; valid: env, env_batch, mjx_ray, "
                          f"{', '.join(LIDAR_KNOBS)}")
+    # the built-in lists leave `spread` out: episodes start in the row's first 4 m
+    jobs = [j + (False,) if len(j) == {"env": 4, "env_batch": 4, **dict.fromkeys(LIDAR_KNOBS, 3)}.get(j[0]) else j
+            for j in jobs]
     args.out.mkdir(parents=True, exist_ok=True)
     res = {"device": str(dev.device_kind if hasattr(dev, "device_kind") else dev), "jax": jax.__version__,
            "env": [], "lidar": [], "mjx_ray_env": [], "pid": []}
@@ -281,19 +308,20 @@ def main(argv=None) -> int:
         def run(*args, _ws=ws, **kw):
             return {**_safe(*args, **kw), "window_search": _ws}
         if kind == "env":
-            planar, mode, n = a
-            r = run(env_throughput, CropRow(planar=planar, lidar_mode=mode), n, steps)
-            res["env"].append({"planar": planar, "lidar_mode": mode, "n_envs": n, **r})
+            planar, mode, n, spread = a
+            r = run(env_throughput, CropRow(planar=planar, lidar_mode=mode), n, steps, spread=spread)
+            res["env"].append({"planar": planar, "lidar_mode": mode, "n_envs": n, "spread": spread, **r})
         elif kind == "env_batch":  # BatchAutoReset, at most n / BATCH_RESET_FRACTION resets a step (same results)
-            planar, mode, n = a
+            planar, mode, n, spread = a
             k = max(1, n // BATCH_RESET_FRACTION)
-            r = run(env_throughput, CropRow(planar=planar, lidar_mode=mode), n, steps, max_resets=k)
-            res["env"].append({"planar": planar, "lidar_mode": mode, "n_envs": n, "batch_autoreset": k, **r})
+            r = run(env_throughput, CropRow(planar=planar, lidar_mode=mode), n, steps, max_resets=k, spread=spread)
+            res["env"].append({"planar": planar, "lidar_mode": mode, "n_envs": n, "batch_autoreset": k,
+                               "spread": spread, **r})
         elif kind in LIDAR_KNOBS:
-            mode, n = a
+            mode, n, spread = a
             knobs = LIDAR_KNOBS[kind]
-            r = run(lidar_throughput, CropRow(planar=True, lidar_mode=mode), n, **knobs)
-            res["lidar"].append({"lidar_mode": mode,
+            r = run(lidar_throughput, CropRow(planar=True, lidar_mode=mode), n, spread=spread, **knobs)
+            res["lidar"].append({"lidar_mode": mode, "spread": spread,
                                  "scatter_keys": "int32" if knobs.get("int_keys", True) else "float32",
                                  "scatter": "hits only" if knobs.get("drop_misses", False) else "every test", **r})
         elif kind == "mjx_ray":
@@ -309,22 +337,22 @@ def main(argv=None) -> int:
     res["total_s"] = time.perf_counter() - t_all
     save()
     lines = [f"# croprow benchmark on {res['device']} (jax {res['jax']})", "",
-             "| robot | lidar | autoreset | envs | env steps/s | ms/step | first call (compile+run) s | "
+             "| robot | lidar | autoreset | starts | envs | env steps/s | ms/step | first call (compile+run) s | "
              "episode ends per step (mean, max) |",
-             "|---|---|---|---|---|---|---|---|"]
+             "|---|---|---|---|---|---|---|---|---|"]
     for e in res["env"]:
         ar = f"batch ({e['batch_autoreset']})" if "batch_autoreset" in e else "per env"
+        row = f"| {'planar' if e['planar'] else 'wheeled'} | {e['lidar_mode']} | {ar} | {_starts(e)} | {e['n_envs']} | "
         if "error" in e:
-            lines.append(f"| {'planar' if e['planar'] else 'wheeled'} | {e['lidar_mode']} | {ar} | {e['n_envs']} | "
-                         f"{e['error'][:60]} | | | |")
+            lines.append(row + f"{e['error'][:60]} | | | |")
         else:
-            lines.append(f"| {'planar' if e['planar'] else 'wheeled'} | {e['lidar_mode']} | {ar} | {e['n_envs']} | "
+            lines.append(row +
                          f"{e['steps_per_s']:.3g} | {e['ms_per_step']:.3g} | {e['first_call_s']:.1f} | "
                          f"{e['episode_ends_per_step_mean']:.0f}, {e['episode_ends_per_step_max']} |")
-    lines += ["", "| LiDAR alone | scatter keys | scatter | envs | ms per batch of scans | rays/s |",
-              "|---|---|---|---|---|---|"]
+    lines += ["", "| LiDAR alone | scatter keys | scatter | starts | envs | ms per batch of scans | rays/s |",
+              "|---|---|---|---|---|---|---|"]
     for e in res["lidar"]:
-        lines.append(f"| {e['lidar_mode']} | {e.get('scatter_keys', '')} | {e.get('scatter', '')} | "
+        lines.append(f"| {e['lidar_mode']} | {e.get('scatter_keys', '')} | {e.get('scatter', '')} | {_starts(e)} | "
                      f"{e.get('n_envs', '')} | "
                      f"{e.get('scan_ms', float('nan')):.3g} | "
                      f"{e.get('rays_per_s', float('nan')):.3g} |")

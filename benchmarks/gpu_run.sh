@@ -73,7 +73,7 @@ cartpole-variants-cmdbuf() {  # the copy-free step variants, with XLA's default 
     step ${VARIANT_LIMIT:-100} python3 benchmarks/throughput_variants.py ${VARIANT_SIZES:-262144,65536}
 }
 lidar-blocks() {  # the Pallas LiDARs: their mj_ray tests on the GPU, then issue 3's table with the faster of them
-  step ${LIDAR_TEST_LIMIT:-150} python3 -m pytest -q -p no:cacheprovider tests/test_croprow.py -k "blocks or mj_ray"
+  step ${LIDAR_TEST_LIMIT:-150} python3 -m pytest -q -p no:cacheprovider tests/test_croprow.py -k "blocks or mj_ray or tilt"
   local shapes m
   shapes=$(python3 benchmarks/lidar_blocks_sweep.py --best "$RES"/lidar_blocks_sweep_*.json 2>/dev/null)
   m=$(python3 benchmarks/lidar_blocks_sweep.py --best-mode "$RES"/lidar_blocks_sweep_*.json 2>/dev/null)
@@ -89,9 +89,13 @@ lidar-hlo() {  # the LiDAR scan's kernels, output sizes and time (issue 3: which
     step 90 python3 benchmarks/lidar_hlo.py --n-envs 8192 --lidar $mode --window-search $search --dump "$RES/hlo"
   done; done
 }
-lidar-blocks-sweep() {  # the blocks kernel's launch shapes beside tiered, each checked against it (issue 3)
-  step ${SWEEP_LIMIT:-150} python3 benchmarks/lidar_blocks_sweep.py --n-envs ${SWEEP_ENVS:-8192} --out "$RES" \
-    ${SWEEP_SHAPES:+--shapes $SWEEP_SHAPES} ${SWEEP_ATOMIC:+--atomic-shapes $SWEEP_ATOMIC}
+lidar-blocks-sweep() {  # the Pallas kernels' launch shapes beside tiered, each checked against it (issue 3)
+  local starts  # SWEEP_STARTS="start spread": episodes started in the row's first 4 m, or anywhere along it
+  for starts in ${SWEEP_STARTS:-start}; do
+    step ${SWEEP_LIMIT:-150} python3 benchmarks/lidar_blocks_sweep.py --n-envs ${SWEEP_ENVS:-8192} --out "$RES" \
+      ${SWEEP_SHAPES:+--shapes $SWEEP_SHAPES} ${SWEEP_ATOMIC:+--atomic-shapes $SWEEP_ATOMIC} \
+      $([ "$starts" = spread ] && echo --spread)
+  done
 }
 training-hlo() { step 90 python3 benchmarks/training_hlo.py --algos ppo,dqn --dump "$RES/hlo"; }
 cartpole-table() { step 150 python3 benchmarks/cartpole_table.py --out "$RES" --tag "$TAG" --overwrite; }

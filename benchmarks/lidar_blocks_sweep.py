@@ -6,8 +6,10 @@ beams/s.
     python benchmarks/lidar_blocks_sweep.py --n-envs 2 --shapes 16:32:4 --atomic-shapes 16:4:4:4 --repeats 1  # CPU
 
 A "blocks" shape is BLOCK:CHUNK:WARPS (beams per program, candidates per inner step, warps), an "atomic" one
-FAR_CAND:FAR_WARPS:NEAR_CAND:NEAR_WARPS (candidates per program and warps of each tier's kernel): lidar_blocks.py's
-module constants, read when the scan is traced.
+FAR_CAND:FAR_WARPS:NEAR_CAND:NEAR_WARPS[:FAR_WIDTHS:NEAR_WIDTHS[:EXACT]] (candidates per program and warps of each
+tier's programs; the number of widths each tier's programs choose from, 1: the tier's width only; EXACT 0: PTX's
+approximate sqrt and div): lidar_blocks.py's module constants, read when the scan is traced. An atomic shape that
+leaves the last values out keeps their defaults.
 On a GPU each row also lists its kernels' times.
 """
 
@@ -30,7 +32,29 @@ from jaxrl_ag.envs.croprow import lidar as L  # noqa: E402
 from jaxrl_ag.envs.croprow import lidar_blocks as LB  # noqa: E402
 from jaxrl_ag.envs.croprow.env import CropRow  # noqa: E402
 
-ATOMIC_KEYS = ("far_cand", "far_warps", "near_cand", "near_warps")
+ATOMIC_KEYS = ("far_cand", "far_warps", "near_cand", "near_warps", "far_widths", "near_widths", "exact_rounding")
+_ATOMIC_CONSTANTS = ("FAR_CAND", "FAR_WARPS", "NEAR_CAND", "NEAR_WARPS", "FAR_WIDTHS", "NEAR_WIDTHS",
+                     "EXACT_ROUNDING")
+
+
+def atomic_shape() -> dict:
+    """The "atomic" kernels' current shape, {ATOMIC_KEYS: value} (lidar_blocks.py's module constants)."""
+    return {k: getattr(LB, c) for k, c in zip(ATOMIC_KEYS, _ATOMIC_CONSTANTS, strict=True)}
+
+
+def set_atomic_shape(spec: str | dict) -> dict:
+    """Set lidar_blocks.py's "atomic" constants from FC:FW:NC:NW[:FL:NL] (or an `atomic_shape()` dict); returns the
+    full shape now in effect."""
+    if isinstance(spec, dict):
+        vals = spec
+    else:
+        ints = [int(v) for v in spec.split(":")]
+        if len(ints) not in (4, 6, 7):
+            raise ValueError(f"atomic shape {spec!r}: want FC:FW:NC:NW[:FAR_WIDTHS:NEAR_WIDTHS[:EXACT]]")
+        vals = {**atomic_shape(), **dict(zip(ATOMIC_KEYS[:len(ints)], ints, strict=True))}
+    for k, c in zip(ATOMIC_KEYS, _ATOMIC_CONSTANTS, strict=True):
+        setattr(LB, c, vals[k])
+    return atomic_shape()
 
 
 def timed_scan(mode: str, states, repeats: int) -> tuple[np.ndarray, float, float, dict]:
@@ -59,23 +83,30 @@ def correct_rows(results: list[dict]) -> list[dict]:
 
 
 def best_shapes(results: list[dict]) -> list[str]:
-    """`--blocks-shape B:C:W --atomic-shape FC:FW:NC:NW` of the fastest correct rows (either left out where none)."""
-    rows = correct_rows(results)
+    """`--blocks-shape B:C:W --atomic-shape FC:FW:NC:NW:FL:NL` of the fastest correct shapes (either left out where
+    none): the least total time over the sweeps (e.g. row-start and spread states) that all ran it correctly."""
     out = []
     for mode, flag, keys in (("blocks", "--blocks-shape", ("block", "chunk", "warps")),
                              ("atomic", "--atomic-shape", ATOMIC_KEYS)):
-        best = min((r for r in rows if r["mode"] == mode), key=lambda r: r["scan_ms"], default=None)
-        if best is not None:
-            out += [flag, ":".join(str(best[k]) for k in keys)]
+        totals: dict[tuple, list[float]] = {}
+        for res in results:
+            for r in correct_rows([res]):
+                if r["mode"] == mode:
+                    totals.setdefault(tuple(r.get(k) for k in keys), []).append(r["scan_ms"])
+        done = {shape: sum(ms) for shape, ms in totals.items() if len(ms) == len(results)}
+        if done:
+            out += [flag, ":".join(str(int(v)) for v in min(done, key=done.get))]
     return out
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--n-envs", type=int, default=8192)
-    ap.add_argument("--shapes", default="16:32:4,16:16:4,32:32:4,32:16:4,16:32:2,64:16:4,8:32:2")
-    ap.add_argument("--atomic-shapes", default="16:4:4:4,8:2:4:4,16:4:8:4,16:4:2:2")
+    ap.add_argument("--shapes", default="16:16:4")  # the fastest "blocks" shape of the H100 sweeps (eighth session)
+    ap.add_argument("--atomic-shapes", default="16:4:4:4:1:1,16:4:4:4:2:3,16:4:8:4:2:3,8:4:4:4:2:3")
     ap.add_argument("--repeats", type=int, default=10)
+    ap.add_argument("--spread", action="store_true",
+                    help="states with episodes started anywhere along the row (croprow_throughput.bench_params)")
     ap.add_argument("--out", type=Path, default=None)
     ap.add_argument("--best", nargs="*", type=Path, default=None,
                     help="print the fastest correct shapes of these sweep JSONs as croprow_throughput.py arguments")
@@ -89,27 +120,29 @@ def main(argv=None) -> int:
         rows = correct_rows([json.loads(p.read_text()) for p in args.best_mode])
         print(min(rows, key=lambda r: r["scan_ms"])["mode"] if rows else "tiered")
         return 0
+    from benchmarks.croprow_throughput import bench_params
+
     env = CropRow(planar=True)
     _, states = jax.jit(jax.vmap(env.reset, in_axes=(0, None)))(
-        jax.random.split(jax.random.key(0), args.n_envs), env.default_params)
+        jax.random.split(jax.random.key(0), args.n_envs), bench_params(env, args.spread))
     dev = jax.devices()[0]
-    res = {"device": getattr(dev, "device_kind", dev.platform), "n_envs": args.n_envs, "rows": []}
+    res = {"device": getattr(dev, "device_kind", dev.platform), "n_envs": args.n_envs, "spread": args.spread,
+           "rows": []}
     ref, ms, cs, kern = timed_scan("tiered", states, args.repeats)
     res["rows"].append({"mode": "tiered", "scan_ms": ms, "compile_s": cs, "kernels_us": kern,
                         "rays_per_s": args.n_envs * L.N_BEAMS / (ms / 1e3)})
     print(res["rows"][-1], flush=True)
     ref_hit = ref < L.RANGE_MAX  # env.scan returns ranges in m: a miss is exactly RANGE_MAX
-    defaults = (LB.BLOCK, LB.CHUNK, LB.NUM_WARPS, LB.FAR_CAND, LB.FAR_WARPS, LB.NEAR_CAND, LB.NEAR_WARPS)
+    defaults, atomic_defaults = (LB.BLOCK, LB.CHUNK, LB.NUM_WARPS), atomic_shape()
     specs = [("blocks", spec) for spec in filter(None, args.shapes.split(","))]
     specs += [("atomic", spec) for spec in filter(None, args.atomic_shapes.split(","))]
     for mode, spec in specs:
-        vals = [int(v) for v in spec.split(":")]
         if mode == "blocks":
+            vals = [int(v) for v in spec.split(":")]
             shape = dict(zip(("block", "chunk", "warps"), vals, strict=True))
             LB.BLOCK, LB.CHUNK, LB.NUM_WARPS = vals
         else:
-            shape = dict(zip(ATOMIC_KEYS, vals, strict=True))
-            LB.FAR_CAND, LB.FAR_WARPS, LB.NEAR_CAND, LB.NEAR_WARPS = vals
+            shape = set_atomic_shape(spec)
         try:
             out, ms, cs, kern = timed_scan(mode, states, args.repeats)
             row = {"mode": mode, **shape, "scan_ms": ms, "compile_s": cs, "kernels_us": kern,
@@ -119,12 +152,13 @@ def main(argv=None) -> int:
         except Exception as e:  # noqa: BLE001 - a shape Triton rejects is a result of the sweep
             row = {"mode": mode, **shape, "error": repr(e)[:400]}
         finally:
-            LB.BLOCK, LB.CHUNK, LB.NUM_WARPS, LB.FAR_CAND, LB.FAR_WARPS, LB.NEAR_CAND, LB.NEAR_WARPS = defaults
+            (LB.BLOCK, LB.CHUNK, LB.NUM_WARPS), _ = defaults, set_atomic_shape(atomic_defaults)
         res["rows"].append(row)
         print(row, flush=True)
         if args.out:
             args.out.mkdir(parents=True, exist_ok=True)
-            (args.out / f"lidar_blocks_sweep_{res['device'].replace(' ', '_')}.json").write_text(
+            name = res["device"].replace(" ", "_") + ("_spread" if args.spread else "")
+            (args.out / f"lidar_blocks_sweep_{name}.json").write_text(
                 json.dumps(res, indent=1))
     return 0
 

@@ -49,8 +49,8 @@ def main(argv=None) -> int:
     ap.add_argument("--n-envs", type=int, default=8192)
     ap.add_argument("--lidar", default="tiered")
     ap.add_argument("--repeats", type=int, default=5)
-    ap.add_argument("--window-search", default=None, choices=("scan", "scan_unrolled", "sort", "compare_all"),
-                    help="jnp.searchsorted's method in lidar.window (default: the library's)")
+    ap.add_argument("--window-search", default=None, choices=("pitch", "scan", "scan_unrolled", "sort", "compare_all"),
+                    help="lidar.WINDOW_SEARCH: pitch, or jnp.searchsorted's method (default: the library's)")
     ap.add_argument("--dump", default=None, help="write the optimised HLO text here")
     args = ap.parse_args(argv)
     if args.window_search:
