@@ -54,6 +54,8 @@ def bench_params(env, spread: bool):
     4 m (the thesis's start), as a training batch's robots are spread once their first episodes have ended. The
     LiDAR then sees stalks behind the robot as well, which the "atomic" kernels partly skip (out of view)."""
     p = env.default_params
+    if spread and not env.row_length > SPREAD_END:
+        raise ValueError(f"spread starts need a row longer than {SPREAD_END} m, got {env.row_length}")
     return p.replace(x0_max=env.row_length - SPREAD_END) if spread else p
 
 
@@ -210,6 +212,9 @@ def _safe(fn, *a, **kw):
         return {"error": f"{type(e).__name__}: {msg}"}
 
 
+JOB_FLAGS = {"planar", "spread", "binary", "unrolled", "compare_all"}  # --jobs flags after the LiDAR mode
+
+
 def _starts(row: dict) -> str:
     return f"whole row (x0 < end - {SPREAD_END:g} m)" if row.get("spread") else "first 4 m"
 
@@ -229,8 +234,7 @@ def main(argv=None) -> int:
                          "every stalk compared; default: lidar.WINDOW_SEARCH)")
     ap.add_argument("--blocks-shape", default=None, help='BLOCK:CHUNK:WARPS of the "blocks" kernel (lidar_blocks.py)')
     ap.add_argument("--atomic-shape", default=None,
-                    help='FAR_CAND:FAR_WARPS:NEAR_CAND:NEAR_WARPS[:FAR_WIDTHS:NEAR_WIDTHS[:EXACT]] of the "atomic" '
-                         'kernels (lidar_blocks.py)')
+                    help='FAR_CAND:FAR_WARPS:NEAR_CAND:NEAR_WARPS of the "atomic" kernels (lidar_blocks.py)')
     args = ap.parse_args(argv)
     if args.blocks_shape:
         LB.BLOCK, LB.CHUNK, LB.NUM_WARPS = (int(v) for v in args.blocks_shape.split(":"))
@@ -271,6 +275,10 @@ def main(argv=None) -> int:
         jobs = []
         for spec in filter(None, args.jobs.split(",")):
             kind, n, *rest = spec.split(":")
+            if rest and rest[0] in JOB_FLAGS:  # the mode left out: KIND:ENVS:FLAG...
+                rest = ["tiered", *rest]
+            if set(rest[1:]) - JOB_FLAGS:
+                ap.error(f"unknown flag in {spec!r}; valid: {', '.join(sorted(JOB_FLAGS))}")
             mode, planar, spread = (rest[0] if rest else "tiered"), "planar" in rest[1:], "spread" in rest[1:]
             if "binary" in rest[1:]:  # the windows found by jnp.searchsorted's binary search (a while loop)
                 search[len(jobs)] = "scan"
@@ -283,13 +291,13 @@ def main(argv=None) -> int:
             elif kind in LIDAR_KNOBS:
                 jobs.append((kind, mode, int(n), spread))
             elif kind == "mjx_ray":
-                jobs.append((kind, planar, int(n)))
+                jobs.append((kind, planar, int(n), spread))
             else:
                 ap.error(f"unknown job kind {kind!r} in {spec!r}; valid: env, env_batch, mjx_ray, "
                          f"{', '.join(LIDAR_KNOBS)}")
     # the built-in lists leave `spread` out: episodes start in the row's first 4 m
-    jobs = [j + (False,) if len(j) == {"env": 4, "env_batch": 4, **dict.fromkeys(LIDAR_KNOBS, 3)}.get(j[0]) else j
-            for j in jobs]
+    jobs = [j + (False,) if len(j) == {"env": 4, "env_batch": 4, "mjx_ray": 3, **dict.fromkeys(LIDAR_KNOBS, 3)}
+            .get(j[0]) else j for j in jobs]
     args.out.mkdir(parents=True, exist_ok=True)
     res = {"device": str(dev.device_kind if hasattr(dev, "device_kind") else dev), "jax": jax.__version__,
            "env": [], "lidar": [], "mjx_ray_env": [], "pid": []}
@@ -325,9 +333,9 @@ def main(argv=None) -> int:
                                  "scatter_keys": "int32" if knobs.get("int_keys", True) else "float32",
                                  "scatter": "hits only" if knobs.get("drop_misses", False) else "every test", **r})
         elif kind == "mjx_ray":
-            planar, n = a
-            r = run(env_throughput, CropRowMJXRay(planar=planar), n, max(2, steps // 4), 2)
-            res["mjx_ray_env"].append({"planar": planar, "n_envs": n, **r})
+            planar, n, spread = a
+            r = run(env_throughput, CropRowMJXRay(planar=planar), n, max(2, steps // 4), 2, spread=spread)
+            res["mjx_ray_env"].append({"planar": planar, "n_envs": n, "spread": spread, **r})
         else:
             r = run(pid_completion, *a)
             res["pid"].append(r)

@@ -85,7 +85,7 @@ lidar-blocks() {  # the Pallas LiDARs: their mj_ray tests on the GPU, then issue
 }
 lidar-hlo() {  # the LiDAR scan's kernels, output sizes and time (issue 3: which per-test arrays hit memory)
   local mode search
-  for mode in ${LIDAR_HLO_MODE:-tiered}; do for search in ${LIDAR_HLO_SEARCH:-compare_all}; do
+  for mode in ${LIDAR_HLO_MODE:-tiered}; do for search in ${LIDAR_HLO_SEARCH:-pitch}; do
     step 90 python3 benchmarks/lidar_hlo.py --n-envs 8192 --lidar $mode --window-search $search --dump "$RES/hlo"
   done; done
 }

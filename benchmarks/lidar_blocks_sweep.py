@@ -6,10 +6,8 @@ beams/s.
     python benchmarks/lidar_blocks_sweep.py --n-envs 2 --shapes 16:32:4 --atomic-shapes 16:4:4:4 --repeats 1  # CPU
 
 A "blocks" shape is BLOCK:CHUNK:WARPS (beams per program, candidates per inner step, warps), an "atomic" one
-FAR_CAND:FAR_WARPS:NEAR_CAND:NEAR_WARPS[:FAR_WIDTHS:NEAR_WIDTHS[:EXACT]] (candidates per program and warps of each
-tier's programs; the number of widths each tier's programs choose from, 1: the tier's width only; EXACT 0: PTX's
-approximate sqrt and div): lidar_blocks.py's module constants, read when the scan is traced. An atomic shape that
-leaves the last values out keeps their defaults.
+FAR_CAND:FAR_WARPS:NEAR_CAND:NEAR_WARPS (candidates per program and warps of each tier's programs): lidar_blocks.py's
+module constants, read when the scan is traced.
 On a GPU each row also lists its kernels' times.
 """
 
@@ -32,9 +30,8 @@ from jaxrl_ag.envs.croprow import lidar as L  # noqa: E402
 from jaxrl_ag.envs.croprow import lidar_blocks as LB  # noqa: E402
 from jaxrl_ag.envs.croprow.env import CropRow  # noqa: E402
 
-ATOMIC_KEYS = ("far_cand", "far_warps", "near_cand", "near_warps", "far_widths", "near_widths", "exact_rounding")
-_ATOMIC_CONSTANTS = ("FAR_CAND", "FAR_WARPS", "NEAR_CAND", "NEAR_WARPS", "FAR_WIDTHS", "NEAR_WIDTHS",
-                     "EXACT_ROUNDING")
+ATOMIC_KEYS = ("far_cand", "far_warps", "near_cand", "near_warps")
+_ATOMIC_CONSTANTS = ("FAR_CAND", "FAR_WARPS", "NEAR_CAND", "NEAR_WARPS")
 
 
 def atomic_shape() -> dict:
@@ -43,15 +40,15 @@ def atomic_shape() -> dict:
 
 
 def set_atomic_shape(spec: str | dict) -> dict:
-    """Set lidar_blocks.py's "atomic" constants from FC:FW:NC:NW[:FL:NL] (or an `atomic_shape()` dict); returns the
-    full shape now in effect."""
+    """Set lidar_blocks.py's "atomic" constants from FC:FW:NC:NW (or an `atomic_shape()` dict); returns the shape
+    now in effect."""
     if isinstance(spec, dict):
         vals = spec
     else:
         ints = [int(v) for v in spec.split(":")]
-        if len(ints) not in (4, 6, 7):
-            raise ValueError(f"atomic shape {spec!r}: want FC:FW:NC:NW[:FAR_WIDTHS:NEAR_WIDTHS[:EXACT]]")
-        vals = {**atomic_shape(), **dict(zip(ATOMIC_KEYS[:len(ints)], ints, strict=True))}
+        if len(ints) != len(ATOMIC_KEYS):
+            raise ValueError(f"atomic shape {spec!r}: want FAR_CAND:FAR_WARPS:NEAR_CAND:NEAR_WARPS")
+        vals = dict(zip(ATOMIC_KEYS, ints, strict=True))
     for k, c in zip(ATOMIC_KEYS, _ATOMIC_CONSTANTS, strict=True):
         setattr(LB, c, vals[k])
     return atomic_shape()
@@ -82,20 +79,28 @@ def correct_rows(results: list[dict]) -> list[dict]:
             and r["hit_miss_mismatches"] == 0 and r["max_range_diff_m"] < 1e-5]
 
 
+_RESULT_KEYS = {"mode", "scan_ms", "compile_s", "kernels_us", "rays_per_s", "hit_miss_mismatches", "max_range_diff_m"}
+
+
 def best_shapes(results: list[dict]) -> list[str]:
-    """`--blocks-shape B:C:W --atomic-shape FC:FW:NC:NW:FL:NL` of the fastest correct shapes (either left out where
-    none): the least total time over the sweeps (e.g. row-start and spread states) that all ran it correctly."""
+    """`--blocks-shape B:C:W --atomic-shape FC:FW:NC:NW` of the fastest correct shapes (either left out where
+    none): the least total over the sweeps given (e.g. row-start and spread states) of each sweep's best time for
+    the shape, among the shapes every sweep ran correctly. Rows with other shape keys (older kernels) are left out."""
     out = []
     for mode, flag, keys in (("blocks", "--blocks-shape", ("block", "chunk", "warps")),
                              ("atomic", "--atomic-shape", ATOMIC_KEYS)):
-        totals: dict[tuple, list[float]] = {}
+        per_sweep = []
         for res in results:
+            best: dict[tuple, float] = {}
             for r in correct_rows([res]):
-                if r["mode"] == mode:
-                    totals.setdefault(tuple(r.get(k) for k in keys), []).append(r["scan_ms"])
-        done = {shape: sum(ms) for shape, ms in totals.items() if len(ms) == len(results)}
-        if done:
-            out += [flag, ":".join(str(int(v)) for v in min(done, key=done.get))]
+                if r["mode"] == mode and set(r) - _RESULT_KEYS == set(keys):
+                    shape = tuple(r[k] for k in keys)
+                    best[shape] = min(best.get(shape, float("inf")), r["scan_ms"])
+            per_sweep.append(best)
+        common = set.intersection(*(set(b) for b in per_sweep)) if per_sweep else set()
+        if common:
+            shape = min(common, key=lambda sh: sum(b[sh] for b in per_sweep))
+            out += [flag, ":".join(str(v) for v in shape)]
     return out
 
 
@@ -103,7 +108,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--n-envs", type=int, default=8192)
     ap.add_argument("--shapes", default="16:16:4")  # the fastest "blocks" shape of the H100 sweeps (eighth session)
-    ap.add_argument("--atomic-shapes", default="16:4:4:4:1:1,16:4:4:4:2:3,16:4:8:4:2:3,8:4:4:4:2:3")
+    ap.add_argument("--atomic-shapes", default="16:4:4:4,8:2:4:4,16:4:8:4,16:4:2:2")
     ap.add_argument("--repeats", type=int, default=10)
     ap.add_argument("--spread", action="store_true",
                     help="states with episodes started anywhere along the row (croprow_throughput.bench_params)")

@@ -145,7 +145,7 @@ def test_lidar_matches_mujoco_mj_ray_1000_poses(scan_fn):
             if hit.any():
                 err = np.abs(dense[i][hit] - dist[hit]).max()
                 max_err = max(max_err, float(err))
-            # the sparse kernel is exact while no stalk is within 0.13 m of the sensor (lidar.py docstring)
+            # the sparse kernel is exact while no stalk is within 0.14 m of the untilted sensor (lidar.py)
             if clear > 0.14:
                 np.testing.assert_array_equal(sparse[i] < L.RANGE_MAX, ref_hit)
                 np.testing.assert_allclose(sparse[i][hit], dense[i][hit], atol=1e-5)
@@ -168,7 +168,6 @@ def test_windowed_kernels_exact_at_large_tilt(scan_fn):
     beams off the stalk's projected bearing. The windowed kernels centre each stalk's beams on the crossing point
     (`lidar.crossing_bearing`), so "sparse", "tiered", "blocks" and "atomic" keep "dense"'s hits and ranges (dense
     is checked against mj_ray above) on 32 such poses, where projected bearings would miss hits."""
-    from jaxrl_ag.envs.croprow import lidar_blocks
 
     rng = np.random.default_rng(11)
     f = _field(300)
@@ -188,7 +187,7 @@ def test_windowed_kernels_exact_at_large_tilt(scan_fn):
     n_checked, shift_beams = 0, 0.0
     for i in range(n):
         dist = np.hypot(xs - origins[i, 0], ys - origins[i, 1])
-        if dist.min() <= 0.16:  # the tilted near tier's exact domain (lidar.py: 0.15 m)
+        if dist.min() <= L.min_distance(64) + 0.005:  # the tilted near tier's exact domain (0.15 m)
             continue
         hit = dense[i] < L.RANGE_MAX
         for mode, out in outs.items():
@@ -203,7 +202,7 @@ def test_windowed_kernels_exact_at_large_tilt(scan_fn):
         diff = np.angle(np.exp(1j * (np.arctan2(c[1], c[0]) - np.arctan2(b[1], b[0]))))
         shift_beams = max(shift_beams, float(np.abs(diff).max()) / L.ANGLE_STEP)
         n_checked += 1
-    assert n_checked >= 16 and lidar_blocks.FAR_WIDTHS > 1 and lidar_blocks.NEAR_WIDTHS > 1
+    assert n_checked >= 16
     assert shift_beams > 4  # beyond the far tier's slack around a projected bearing (6.5 - 4.1 beams at 1 m)
 
 
@@ -255,8 +254,8 @@ def test_blocks_lidar_kernel_matches_mj_ray_and_dense(mode):
 def test_blocks_lidar_kernel_lowers_for_cuda_to_triton(mode, n_calls):
     """The Pallas modes' CUDA lowering (the Pallas -> Triton step, which needs no GPU) builds, batched the way
     the env batches it (vmap adds the grid axis), into Triton kernel calls ("blocks": one; "atomic": the soil
-    plane and one for each of its two tiers, with the masked atomics, inline PTX, early exits and per-program
-    widths that exist only compiled). jax >= 0.11 asks the device for its GPU model while lowering,
+    plane and one for each of its two tiers, with the masked atomics, inline PTX and early exits that exist
+    only compiled). jax >= 0.11 asks the device for its GPU model while lowering,
     so the lowering targets an abstract H100 (jax's AOT mechanism)."""
     from jax._src import mesh as mesh_lib
 
@@ -281,6 +280,22 @@ def test_blocks_lidar_kernel_lowers_for_cuda_to_triton(mode, n_calls):
     with jax.sharding.use_abstract_mesh(jax.sharding.AbstractMesh((1,), ("x",), abstract_device=h100)):
         text = jax.jit(scan).trace(*args).lower(lowering_platforms=("cuda",)).as_text()
     assert text.count("__gpu$xla.gpu.triton") == n_calls
+
+
+def test_lidar_widths_follow_the_coverage_rule():
+    """`lidar.min_distance` (the beams a window needs to cover a stalk, tilt included) against the tiers' widths:
+    the far tier's 16 beams are exact from 1 m, and "atomic" refuses a far width that is not."""
+    from jaxrl_ag.envs.croprow import lidar_blocks
+
+    assert L.min_distance(L.TIER_FAR_WIDTH) < L.TIER_NEAR_REACH - 0.01 < L.min_distance(8)
+    assert 0.15 < L.min_distance(64) < 0.16  # the near tier's exact domain at TILT_EXACT (lidar.py docstring)
+    # a stalk of radius r at min_distance spans exactly W/2 - 1.5 beams when the plane is tilted by TILT_EXACT
+    d = L.min_distance(32)
+    np.testing.assert_allclose(math.asin(L.TIER_RADIUS_MAX / (d * math.cos(L.TILT_EXACT))) / L.ANGLE_STEP, 14.5)
+    tier = tuple(jnp.zeros(8) for _ in range(4)) + (jnp.ones(8, bool),)
+    with pytest.raises(ValueError, match="far tier"):
+        lidar_blocks.scan_atomic(jnp.zeros(3), jnp.eye(3), jnp.asarray(L.beam_angles()), tier, tier, (8, 64),
+                                 L.RANGE_MAX)
 
 
 def test_lidar_noise_and_dropout():

@@ -132,7 +132,7 @@ class CropRow(Env[CropRowState, CropRowParams]):
     Static settings: `planar` (kinematic planar base instead of the MJX wheeled robot), `row_length` (m),
     `window` (stalks per row the LiDAR tests; the default 112 is the least that holds every stalk within
     its reach), `lidar_mode` ("tiered", the default, "sparse" or "dense": the same exact ranges from fewer
-    or more ray-stalk tests; "dense" is also exact for stalks within 0.13 m of the sensor, see lidar.py;
+    or more ray-stalk tests; "dense" is also exact for stalks within 0.15 m of the sensor, see lidar.py;
     "blocks" and "atomic": the tiered tests in Pallas kernels, lidar_blocks.py, GPU only in practice),
     `n_sub` (physics substeps per 0.1 s), `solver_iterations` and `ls_iterations` (MJX's Newton-iteration
     and line-search caps per substep, robot.py; the wheeled robot only; ints >= 1).

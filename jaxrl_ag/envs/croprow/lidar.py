@@ -5,7 +5,7 @@ plane, ranges clipped at 6 m. The sensor frame is the robot's body frame, so whe
 rolls the beams tilt and can hit the ground (modelled as the mean soil plane z = 0; see `scan`).
 
 Method: each beam is intersected exactly with every stalk of a window of nearby stalks (rows are sorted
-by x: `searchsorted` + `dynamic_slice` of `window` stalks per row around the sensor), as the analytic
+by x: `first_stalk` + `dynamic_slice` of `window` stalks per row around the sensor), as the analytic
 ray-circle test of a vertical cylinder, plus the z range [0, h] of the stalk. Everything is elementwise
 (no matmul: on an H100 a float32 matmul is TF32 by default, which broke a 1 cm tangency test, croprow.md).
 
@@ -154,7 +154,8 @@ def _hit_t(rx, rxe, ry, rye, cr, ch, ox_z, dx, dy, dz, a, sa, sqrt=jnp.sqrt, div
 # sequential iterations of small kernels (twice per scan, once per contact check; benchmarks/lidar_hlo.py on an
 # H100); its "compare_all" reads every stalk of the row: the wheeled env at 8,192 on one H100 ran 992k steps/s
 # with it, 934k with the binary search (croprow_NVIDIA_H100_window_search_session8a.json), and in the LiDAR alone
-# it took 55 of 1,140 us (kernel_times.py, eighth session).
+# it took 55 of 1,140 us (kernel_times.py, eighth session). With "pitch", same H100 run: 1,277,700 env steps/s
+# against 1,242,600 with "compare_all" (8,192 envs spread along the row, croprow_NVIDIA_H100_atomic_session9b.json).
 WINDOW_SEARCH = "pitch"
 
 
@@ -171,7 +172,9 @@ def first_stalk(row_x: jax.Array, q: jax.Array, density: jax.Array, count: jax.A
 
 
 def window(f: Field, x0: jax.Array, size: int, reach: float) -> tuple[jax.Array, ...]:
-    """The `size` stalks per row from the first with x >= x0 - reach: (cx, cy, r, h, valid), each (4*size,)."""
+    """The `size` stalks per row from the first with x >= x0 - reach: (cx, cy, r, h, valid), each (4*size,).
+    The default search relies on `field.sample_field`'s layout; for a field laid out otherwise set
+    `WINDOW_SEARCH = "compare_all"`."""
     def one(row_x, row_y, row_r, row_h, row_v, count):
         q = x0 - reach
         if WINDOW_SEARCH == "pitch":
@@ -208,7 +211,7 @@ def crossing_bearing(px: jax.Array, py: jax.Array, rot_at, mul=jnp.multiply) -> 
     sensor crosses the beam plane (body z = 0); `rot_at(i, j)` gives the body-to-world rotation's element (i, j).
 
     Tilted by tau, the plane meets the stalk's line off the line's projection onto it, by up to tau^2 / 2 rad in
-    bearing (0.03 rad, 7 beams, at tilt_max = 0.25 rad on both axes), so the tiers' windows are centred here."""
+    bearing (about 0.063 rad, 14 beams, at tilt_max = 0.25 rad on both axes), so the tiers' windows are centred here."""
     bx = mul(rot_at(0, 0), px) + mul(rot_at(1, 0), py)  # the offset in the body frame, R^T (px, py, 0)
     by = mul(rot_at(0, 1), px) + mul(rot_at(1, 1), py)
     bz = mul(rot_at(0, 2), px) + mul(rot_at(1, 2), py)
@@ -220,7 +223,9 @@ def bearing_beam(off: tuple[jax.Array, ...], rot: jax.Array) -> jax.Array:
     """Index of the beam nearest each candidate's `crossing_bearing` (may lie outside [0, R)), (C,) int32. Its
     rounding does not matter: the tiers' widths leave beams of slack (`TIER_FAR_WIDTH`)."""
     rx, rxe, ry, rye = off[:4]
-    bearing = crossing_bearing(rx + rxe, ry + rye, lambda i, j: rot[i, j])
+    # products behind barriers: k0 must not depend on how XLA fuses (and contracts) the program, where a stalk
+    # nearer than the tiers' exact domain makes the window matter
+    bearing = crossing_bearing(rx + rxe, ry + rye, lambda i, j: rot[i, j], lambda a, b: _bar(a * b)[0])
     return jnp.floor((bearing - ANGLE_MIN) / ANGLE_STEP + 0.5).astype(jnp.int32)
 
 

@@ -30,8 +30,9 @@ differently between XLA fusions and the kernels (16 tilted scans on the CPU: `"t
 and `"atomic"` within 4.3e-6 m of each other, at ranges near 6 m). Off the GPU the kernels run in Pallas's
 interpret mode (correct, slow: use `"tiered"` on a CPU).
 
-On one H100, 8,192 scans, same run (benchmarks/lidar_blocks_sweep.py, eighth session): `"atomic"` 1.15 ms (7.7e9
-beams/s), `"blocks"` 3.42 ms at BLOCK = CHUNK = 16, `"tiered"` 3.31 ms.
+On one H100, 8,192 scans, same run (benchmarks/lidar_blocks_sweep.py, ninth session): `"atomic"` 1.11 ms (8.0e9
+beams/s), `"blocks"` 3.28 ms at BLOCK = CHUNK = 16, `"tiered"` 2.95 ms; `"atomic"` reached 1.01-1.08e10 beams/s from
+65,536 scans of row-start states and 1.01e10 at 131,072 of states spread along the row (croprow_throughput.py).
 """
 
 from __future__ import annotations
@@ -91,15 +92,6 @@ def _div_rn(x, y):
     return _ieee("div.rn.f32 $0, $1, $2;", x, y)
 
 
-def _sqrt_approx(x):
-    return _ieee("sqrt.approx.f32 $0, $1;", x)
-
-
-def _div_approx(x, y):
-    x, y = jnp.broadcast_arrays(x, y)
-    return _ieee("div.approx.f32 $0, $1, $2;", x, y)
-
-
 def _tier_min(best, refs, width: int, m, k, beams, oz, exact: dict) -> jax.Array:
     """`best` (BLOCK,) lowered by the tests of one tier's candidates run [lo, hi) of block `m`."""
     rx_r, rxe_r, ry_r, rye_r, r_r, h_r, k0_r, lo_r, hi_r = refs
@@ -157,23 +149,23 @@ def tests_min(oz: jax.Array, beams: tuple[jax.Array, ...], far: tuple[jax.Array,
 # 2,048 tests a program) took 1.49 of the scan's 2.87 ms on an H100 (benchmarks/kernel_times.py, eighth session).
 # With these, one H100 (eighth session, lidar_blocks_sweep_NVIDIA_H100_session8b.json): 1.15 ms per 8,192 scans,
 # the far tier's call 483 us and the near tier's 248; 8 candidates on 2 warps (far) 1.20 ms, 32 on 4 1.23 ms. A
-# third tier (candidates 0.45-1 m against 32 beams instead of 64) was slower: 1.18 ms.
-FAR_CAND, FAR_WARPS = 16, 4  # far tier: up to 16 beams a candidate
-NEAR_CAND, NEAR_WARPS = 4, 4  # near tier: up to 64 beams a candidate
-# Widths a program may choose from, halving its tier's width (1: the tier's width only). Each program takes the
-# narrowest that covers its nearest live candidate (`lidar.min_distance`): far 16 or 8 beams, near 64, 32 or 16.
-FAR_WIDTHS, NEAR_WIDTHS = 2, 3
-EXACT_ROUNDING = True  # the tests' sqrt and div correctly rounded, as XLA's (False: PTX's approximate ones)
+# third tier (candidates 0.45-1 m against 32 beams instead of 64) was slower: 1.18 ms. Ninth session, same H100
+# kind (lidar_blocks_sweep_NVIDIA_H100_session9b.json): 1.11 ms, 1.16 on states spread along the row. Slower there:
+# each program testing the narrowest width that covers its nearest candidate (far 16 or 8 beams, near 64, 32 or
+# 16: `lidar.min_distance`), 1.29 ms, the far tier's call 559 us against 509 (the branches cost more than the
+# tests they save); a fourth call for the far candidates from 2.5 m on 8 beams, 1.25 ms; PTX's approximate sqrt
+# and div saved 2% (6% on spread states), not taken so as to keep XLA's rounding.
+FAR_CAND, FAR_WARPS = 16, 4  # far tier: 16 beams a candidate
+NEAR_CAND, NEAR_WARPS = 4, 4  # near tier: 64 beams a candidate
 GROUND_BLOCK = 2048  # beams per program of the ground pass (one scan; a power of two >= 1081)
 
 
-def _ops(compiled: bool, exact: bool = True) -> tuple:
+def _ops(compiled: bool) -> tuple:
     """(mul, sqrt, div) as `lidar.beam_rays` and `lidar._hit_t` round them: compiled, `mul.rn` (PTX never
-    contracts it into an FMA with the add that follows) and the correctly rounded sqrt and div (with `exact`
-    off, PTX's approximate ones: a benchmark variant); in interpret mode XLA's own, each product behind an
-    optimisation barrier (`lidar._bar`)."""
+    contracts it into an FMA with the add that follows) and the correctly rounded sqrt and div; in interpret
+    mode XLA's own, each product behind an optimisation barrier (`lidar._bar`)."""
     if compiled:
-        return (_mul_rn, _sqrt_rn, _div_rn) if exact else (_mul_rn, _sqrt_approx, _div_approx)
+        return _mul_rn, _sqrt_rn, _div_rn
     return (lambda x, y: L._bar(x * y)[0]), jnp.sqrt, jnp.divide
 
 
@@ -188,15 +180,13 @@ def _beam_dirs(pose_ref, ca, sa, mul) -> tuple[jax.Array, jax.Array, jax.Array]:
     return tuple(mul(pose_ref[3 + 3 * row], ca) + mul(pose_ref[4 + 3 * row], sa) for row in range(3))
 
 
-def _atomic_kernel(widths: tuple[int, ...], cand: int, n: int, rmax: float, band: tuple[float, float],
-                   compiled: bool, pose_ref, ca_ref, sa_ref, cx_ref, cy_ref, r_ref, h_ref, init_ref, out_ref) -> None:
-    """One program of a tier: its `cand` candidates x the beams around each one's bearing beam k0, in registers; the
-    hits nearer than `rmax` go to the output by atomic min (the others cannot change the clipped range).
-
-    A candidate is live unless it cannot be hit (`lidar._offsets`: out of reach, or invalid, h < 0), its distance
-    from the sensor lies outside `band` (m, the tier's share: `scan_atomic`) or none of its beams exists (behind the
-    sensor). A program with no live candidate does nothing; the others test `width` beams a candidate, the
-    narrowest of `widths` that covers their nearest live candidate (`lidar.min_distance`)."""
+def _atomic_kernel(width: int, cand: int, n: int, rmax: float, band: tuple[float, float], compiled: bool,
+                   pose_ref, ca_ref, sa_ref, cx_ref, cy_ref, r_ref, h_ref, init_ref, out_ref) -> None:
+    """One program of a tier: its `cand` candidates x `width` beams around each one's bearing beam k0, in
+    registers; the hits nearer than `rmax` go to the output by atomic min (the others cannot change the clipped
+    range). A candidate is live unless it cannot be hit (`lidar._offsets`: out of reach, or invalid, h < 0), its
+    distance from the sensor lies outside `band` (m, the tier's share: `scan_atomic`) or none of its beams exists
+    (behind the sensor); a program with no live candidate does nothing."""
     del init_ref  # aliased to out_ref
     mul, sqrt, div = _ops(compiled)
     i = pl.program_id(0)
@@ -212,45 +202,33 @@ def _atomic_kernel(widths: tuple[int, ...], cand: int, n: int, rmax: float, band
     px, py = rx + rxe, ry + rye
     d2 = px * px + py * py  # compared with margins only: its rounding does not matter
     near = valid & (ch >= 0) & (d2 <= (rmax + cr + 0.01) ** 2) & (d2 >= band[0] ** 2) & (d2 <= band[1] ** 2)
+    lo, hi = width // 2, width - width // 2  # beams k0 - lo .. k0 + hi - 1
 
     @pl.when(jnp.max(near.astype(jnp.int32)) > 0)
     def _():
         bearing = L.crossing_bearing(px, py, lambda row, col: pose_ref[3 + 3 * row + col], mul)  # `bearing_beam`
         k0 = jnp.floor((bearing - L.ANGLE_MIN) / L.ANGLE_STEP + 0.5).astype(jnp.int32)
-        w = widths[0]  # the beams of the widest window: they exist for some candidate
-        live = near & (k0 + (w - w // 2) > 0) & (k0 - w // 2 < n)
-        nearest2 = jnp.min(jnp.where(live, d2, jnp.inf))
-        for j, width in enumerate(widths):  # the narrowest width that covers the nearest live candidate
-            lo2 = (L.min_distance(width) + 0.01) ** 2 if j else -1.0  # the widest takes the rest
-            hi2 = (L.min_distance(widths[j + 1]) + 0.01) ** 2 if j + 1 < len(widths) else math.inf
+        live = near & (k0 + hi > 0) & (k0 - lo < n)
 
-            @pl.when((nearest2 >= lo2) & (nearest2 < hi2))
-            def _(width=width):
-                _tests(width, cand, n, rmax, compiled, live, k0, rx, rxe, ry, rye, cr, ch, pose_ref, ca_ref, sa_ref,
-                       out_ref)
-
-
-def _tests(width, cand, n, rmax, compiled, live, k0, rx, rxe, ry, rye, cr, ch, pose_ref, ca_ref, sa_ref,
-           out_ref) -> None:
-    """The live candidates' tests against beams k0 - width/2 .. k0 + width/2 - 1, atomic min of the hits."""
-    mul, sqrt, div = _ops(compiled, EXACT_ROUNDING)
-    k = k0[:, None] + jnp.arange(-(width // 2), width - width // 2, dtype=jnp.int32)[None, :]
-    inb = live[:, None] & (k >= 0) & (k < n)
-    kc = k % n  # in range; unlike a clip, distinct along a candidate's beams (interpret mode's atomics need it)
-    ca, sa = (plt.load(r.at[kc], mask=inb, other=0.0) for r in (ca_ref, sa_ref))
-    dx, dy, dz = _beam_dirs(pose_ref, ca, sa, mul)
-    a = mul(dx, dx) + mul(dy, dy)
-    t = L._hit_t(rx[:, None], rxe[:, None], ry[:, None], rye[:, None], cr[:, None], ch[:, None], pose_ref[2],
-                 dx, dy, dz, a, sqrt(a), sqrt=sqrt, div=div)
-    hit = inb & (t < rmax)
-    # Float atomics: Pallas lowers them to integer min/max on the bits (for t > 0 an int32 min); its own int32
-    # path mistakes a block of ints for floats (jax 0.10-0.11). +inf is a no-op for the min.
-    val = jnp.where(hit, t, jnp.inf)
-    if compiled:  # the misses skip their atomics
-        plt.atomic_min(out_ref, kc, val, mask=hit)
-    else:  # interpret mode's atomic is a gather-min-scatter (no masks, and duplicate indices in one call
-        for j in range(cand):  # would lose all but one): one candidate's distinct beams per call
-            plt.atomic_min(out_ref, kc[j], val[j])
+        @pl.when(jnp.max(live.astype(jnp.int32)) > 0)
+        def _():
+            k = k0[:, None] + jnp.arange(-lo, hi, dtype=jnp.int32)[None, :]
+            inb = live[:, None] & (k >= 0) & (k < n)
+            kc = k % n  # in range; unlike a clip, distinct along a candidate's beams (interpret mode's atomics)
+            ca, sa = (plt.load(r.at[kc], mask=inb, other=0.0) for r in (ca_ref, sa_ref))
+            dx, dy, dz = _beam_dirs(pose_ref, ca, sa, mul)
+            a = mul(dx, dx) + mul(dy, dy)
+            t = L._hit_t(rx[:, None], rxe[:, None], ry[:, None], rye[:, None], cr[:, None], ch[:, None],
+                         pose_ref[2], dx, dy, dz, a, sqrt(a), sqrt=sqrt, div=div)
+            hit = inb & (t < rmax)
+            # Float atomics: Pallas lowers them to integer min/max on the bits (for t > 0 an int32 min); its own
+            # int32 path mistakes a block of ints for floats (jax 0.10-0.11). +inf is a no-op for the min.
+            val = jnp.where(hit, t, jnp.inf)
+            if compiled:  # the misses skip their atomics
+                plt.atomic_min(out_ref, kc, val, mask=hit)
+            else:  # interpret mode's atomic is a gather-min-scatter (no masks, and duplicate indices in one
+                for j in range(cand):  # call would lose all but one): one candidate's distinct beams per call
+                    plt.atomic_min(out_ref, kc[j], val[j])
 
 
 def _ground_kernel(n: int, rmax: float, compiled: bool, pose_ref, ca_ref, sa_ref, out_ref):
@@ -264,11 +242,6 @@ def _ground_kernel(n: int, rmax: float, compiled: bool, pose_ref, ca_ref, sa_ref
     oz = pose_ref[2]
     t = jnp.where((dz < 0) & (oz > 0), div(-oz, jnp.where(dz < 0, dz, -1.0)), jnp.inf)
     plt.store(out_ref.at[pl.ds(0, GROUND_BLOCK)], jnp.where(t < rmax, t, rmax), mask=inb)
-
-
-def _ladder(width: int, count: int) -> tuple[int, ...]:
-    """`count` widths from `width` down, halving (at least 8 beams: the narrowest rule `lidar.min_distance` keeps)."""
-    return tuple(w for w in (width >> j for j in range(count)) if w >= 8) or (width,)
 
 
 def scan_atomic(origin: jax.Array, rot: jax.Array, angles: jax.Array, far: tuple[jax.Array, ...],
@@ -286,6 +259,8 @@ def scan_atomic(origin: jax.Array, rot: jax.Array, angles: jax.Array, far: tuple
     n = angles.shape[0]
     if n > GROUND_BLOCK:
         raise ValueError(f"scan_atomic takes at most {GROUND_BLOCK} beams, got {n}")
+    if L.min_distance(widths[0]) > L.TIER_NEAR_REACH - 0.01:
+        raise ValueError(f"the far tier's {widths[0]} beams do not cover a stalk from {L.TIER_NEAR_REACH - 0.01} m")
     interpret = _interpret(interpret)
     compiled = not interpret
     pose = jnp.concatenate([origin, rot.reshape(9)]).astype(jnp.float32)
@@ -293,14 +268,14 @@ def scan_atomic(origin: jax.Array, rot: jax.Array, angles: jax.Array, far: tuple
     out = pl.pallas_call(lambda *refs: _ground_kernel(n, rmax, compiled, *refs),
                          out_shape=jax.ShapeDtypeStruct((n,), jnp.float32), grid=(1,), interpret=interpret,
                          compiler_params=plt.CompilerParams(num_warps=4, num_stages=1))(pose, *tables)
-    # (candidates, widths, programs' candidates and warps, distance band (m)): each candidate in one tier (both
+    # (candidates, width, programs' candidates and warps, distance band (m)): each candidate in one tier (both
     # within 1 cm of the boundary)
-    tiers = [(far, _ladder(widths[0], FAR_WIDTHS), FAR_CAND, FAR_WARPS, (L.TIER_NEAR_REACH - 0.01, math.inf)),
-             (near, _ladder(widths[1], NEAR_WIDTHS), NEAR_CAND, NEAR_WARPS, (0.0, L.TIER_NEAR_REACH + 0.01))]
-    for (cx, cy, cr, ch, cv), ladder, cand, warps, band in tiers:
+    tiers = [(far, widths[0], FAR_CAND, FAR_WARPS, (L.TIER_NEAR_REACH - 0.01, math.inf)),
+             (near, widths[1], NEAR_CAND, NEAR_WARPS, (0.0, L.TIER_NEAR_REACH + 0.01))]
+    for (cx, cy, cr, ch, cv), width, cand, warps, band in tiers:
         args = [pose, *tables, cx, cy, cr, jnp.where(cv, ch, -1.0), out]
         out = pl.pallas_call(
-            lambda *refs, w=ladder, c=cand, b=band: _atomic_kernel(w, c, n, rmax, b, compiled, *refs),
+            lambda *refs, w=width, c=cand, b=band: _atomic_kernel(w, c, n, rmax, b, compiled, *refs),
             out_shape=jax.ShapeDtypeStruct((n,), jnp.float32), grid=(-(-cx.shape[0] // cand),),
             input_output_aliases={len(args) - 1: 0}, interpret=interpret,
             compiler_params=plt.CompilerParams(num_warps=warps, num_stages=1))(*args)
