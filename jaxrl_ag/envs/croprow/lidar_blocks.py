@@ -21,8 +21,8 @@ scatter.
   and an atomic min into the ranges for the hits under the range limit only (most tests miss). No sort.
 The kernels take the body rotation and the beam angles' cos and sin and compute each beam's direction where
 they need it (with `mul.rn`, the bits of `lidar.beam_rays`), so no per-beam array is written between them. Each
-candidate is tested in one tier, by its distance, and a program whose candidates are all out of its tier's band
-or out of reach exits at once.
+candidate is tested in one tier, by its distance, and a program whose candidates are all out of its tier's band,
+out of reach or out of view (behind the sensor) exits at once.
 
 Each beam meets exactly the candidates whose window covers it, so both give the min over the tests of
 `"tiered"`, and the same hits and misses. The ranges agree to a few ulp: the soil plane's division rounds
