@@ -34,7 +34,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from benchmarks.lidar_blocks_sweep import set_atomic_shape  # noqa: E402
+from benchmarks.croprow_setup import SPREAD_END, bench_params, set_atomic_shape  # noqa: E402
 from jaxrl_ag.core import AutoReset, BatchAutoReset  # noqa: E402
 from jaxrl_ag.envs.croprow import lidar as L  # noqa: E402
 from jaxrl_ag.envs.croprow import lidar_blocks as LB  # noqa: E402
@@ -44,19 +44,6 @@ from jaxrl_ag.envs.croprow.env import CropRow  # noqa: E402
 
 def _block(x):
     return jax.block_until_ready(x)
-
-
-SPREAD_END = 10.0  # m: with `spread`, episodes start at x0 ~ U(0, row length - SPREAD_END)
-
-
-def bench_params(env, spread: bool):
-    """The env's default params; with `spread`, episodes start anywhere along the row instead of in its first
-    4 m (the thesis's start), as a training batch's robots are spread once their first episodes have ended. The
-    LiDAR then sees stalks behind the robot as well, which the "atomic" kernels partly skip (out of view)."""
-    p = env.default_params
-    if spread and not env.row_length > SPREAD_END:
-        raise ValueError(f"spread starts need a row longer than {SPREAD_END} m, got {env.row_length}")
-    return p.replace(x0_max=env.row_length - SPREAD_END) if spread else p
 
 
 def env_throughput(env, n_envs: int, steps: int, repeats: int = 3, max_resets: int | None = None,
@@ -271,6 +258,7 @@ def main(argv=None) -> int:
             jobs[1:1] = [("pid", True, False, 100, 3000), ("pid", False, False, 100, 3000),
                          ("pid", True, True, 100, 3000), ("pid", False, True, 100, 3000)]
     search = {}  # job index -> lidar.WINDOW_SEARCH for that job (default: the library's)
+    spread = set()  # indices of the jobs whose episodes start anywhere along the row (`bench_params`)
     if args.jobs:  # exactly these jobs, in this order
         jobs = []
         for spec in filter(None, args.jobs.split(",")):
@@ -279,7 +267,9 @@ def main(argv=None) -> int:
                 rest = ["tiered", *rest]
             if set(rest[1:]) - JOB_FLAGS:
                 ap.error(f"unknown flag in {spec!r}; valid: {', '.join(sorted(JOB_FLAGS))}")
-            mode, planar, spread = (rest[0] if rest else "tiered"), "planar" in rest[1:], "spread" in rest[1:]
+            mode, planar = (rest[0] if rest else "tiered"), "planar" in rest[1:]
+            if "spread" in rest[1:]:
+                spread.add(len(jobs))
             if "binary" in rest[1:]:  # the windows found by jnp.searchsorted's binary search (a while loop)
                 search[len(jobs)] = "scan"
             if "unrolled" in rest[1:]:  # the same binary search unrolled (no while loop)
@@ -287,17 +277,14 @@ def main(argv=None) -> int:
             if "compare_all" in rest[1:]:  # every stalk of the row compared (the default before "pitch")
                 search[len(jobs)] = "compare_all"
             if kind in ("env", "env_batch"):
-                jobs.append((kind, planar, mode, int(n), spread))
+                jobs.append((kind, planar, mode, int(n)))
             elif kind in LIDAR_KNOBS:
-                jobs.append((kind, mode, int(n), spread))
+                jobs.append((kind, mode, int(n)))
             elif kind == "mjx_ray":
-                jobs.append((kind, planar, int(n), spread))
+                jobs.append((kind, planar, int(n)))
             else:
                 ap.error(f"unknown job kind {kind!r} in {spec!r}; valid: env, env_batch, mjx_ray, "
                          f"{', '.join(LIDAR_KNOBS)}")
-    # the built-in lists leave `spread` out: episodes start in the row's first 4 m
-    jobs = [j + (False,) if len(j) == {"env": 4, "env_batch": 4, "mjx_ray": 3, **dict.fromkeys(LIDAR_KNOBS, 3)}
-            .get(j[0]) else j for j in jobs]
     args.out.mkdir(parents=True, exist_ok=True)
     res = {"device": str(dev.device_kind if hasattr(dev, "device_kind") else dev), "jax": jax.__version__,
            "env": [], "lidar": [], "mjx_ray_env": [], "pid": []}
@@ -311,31 +298,32 @@ def main(argv=None) -> int:
     for i, job in enumerate(jobs):
         kind, *a = job
         L.WINDOW_SEARCH = ws = search.get(i, default_search)
+        sp = i in spread
         print(f"{kind} {a} window search {ws}", flush=True)
 
         def run(*args, _ws=ws, **kw):
             return {**_safe(*args, **kw), "window_search": _ws}
         if kind == "env":
-            planar, mode, n, spread = a
-            r = run(env_throughput, CropRow(planar=planar, lidar_mode=mode), n, steps, spread=spread)
-            res["env"].append({"planar": planar, "lidar_mode": mode, "n_envs": n, "spread": spread, **r})
+            planar, mode, n = a
+            r = run(env_throughput, CropRow(planar=planar, lidar_mode=mode), n, steps, spread=sp)
+            res["env"].append({"planar": planar, "lidar_mode": mode, "n_envs": n, "spread": sp, **r})
         elif kind == "env_batch":  # BatchAutoReset, at most n / BATCH_RESET_FRACTION resets a step (same results)
-            planar, mode, n, spread = a
+            planar, mode, n = a
             k = max(1, n // BATCH_RESET_FRACTION)
-            r = run(env_throughput, CropRow(planar=planar, lidar_mode=mode), n, steps, max_resets=k, spread=spread)
+            r = run(env_throughput, CropRow(planar=planar, lidar_mode=mode), n, steps, max_resets=k, spread=sp)
             res["env"].append({"planar": planar, "lidar_mode": mode, "n_envs": n, "batch_autoreset": k,
-                               "spread": spread, **r})
+                               "spread": sp, **r})
         elif kind in LIDAR_KNOBS:
-            mode, n, spread = a
+            mode, n = a
             knobs = LIDAR_KNOBS[kind]
-            r = run(lidar_throughput, CropRow(planar=True, lidar_mode=mode), n, spread=spread, **knobs)
-            res["lidar"].append({"lidar_mode": mode, "spread": spread,
+            r = run(lidar_throughput, CropRow(planar=True, lidar_mode=mode), n, spread=sp, **knobs)
+            res["lidar"].append({"lidar_mode": mode, "spread": sp,
                                  "scatter_keys": "int32" if knobs.get("int_keys", True) else "float32",
                                  "scatter": "hits only" if knobs.get("drop_misses", False) else "every test", **r})
         elif kind == "mjx_ray":
-            planar, n, spread = a
-            r = run(env_throughput, CropRowMJXRay(planar=planar), n, max(2, steps // 4), 2, spread=spread)
-            res["mjx_ray_env"].append({"planar": planar, "n_envs": n, "spread": spread, **r})
+            planar, n = a
+            r = run(env_throughput, CropRowMJXRay(planar=planar), n, max(2, steps // 4), 2, spread=sp)
+            res["mjx_ray_env"].append({"planar": planar, "n_envs": n, "spread": sp, **r})
         else:
             r = run(pid_completion, *a)
             res["pid"].append(r)

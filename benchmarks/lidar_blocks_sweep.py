@@ -25,33 +25,11 @@ import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
+from benchmarks.croprow_setup import ATOMIC_KEYS, atomic_shape, bench_params, set_atomic_shape  # noqa: E402
 from benchmarks.kernel_times import kernel_times  # noqa: E402
 from jaxrl_ag.envs.croprow import lidar as L  # noqa: E402
 from jaxrl_ag.envs.croprow import lidar_blocks as LB  # noqa: E402
 from jaxrl_ag.envs.croprow.env import CropRow  # noqa: E402
-
-ATOMIC_KEYS = ("far_cand", "far_warps", "near_cand", "near_warps")
-_ATOMIC_CONSTANTS = ("FAR_CAND", "FAR_WARPS", "NEAR_CAND", "NEAR_WARPS")
-
-
-def atomic_shape() -> dict:
-    """The "atomic" kernels' current shape, {ATOMIC_KEYS: value} (lidar_blocks.py's module constants)."""
-    return {k: getattr(LB, c) for k, c in zip(ATOMIC_KEYS, _ATOMIC_CONSTANTS, strict=True)}
-
-
-def set_atomic_shape(spec: str | dict) -> dict:
-    """Set lidar_blocks.py's "atomic" constants from FC:FW:NC:NW (or an `atomic_shape()` dict); returns the shape
-    now in effect."""
-    if isinstance(spec, dict):
-        vals = spec
-    else:
-        ints = [int(v) for v in spec.split(":")]
-        if len(ints) != len(ATOMIC_KEYS):
-            raise ValueError(f"atomic shape {spec!r}: want FAR_CAND:FAR_WARPS:NEAR_CAND:NEAR_WARPS")
-        vals = dict(zip(ATOMIC_KEYS, ints, strict=True))
-    for k, c in zip(ATOMIC_KEYS, _ATOMIC_CONSTANTS, strict=True):
-        setattr(LB, c, vals[k])
-    return atomic_shape()
 
 
 def timed_scan(mode: str, states, repeats: int) -> tuple[np.ndarray, float, float, dict]:
@@ -111,7 +89,7 @@ def main(argv=None) -> int:
     ap.add_argument("--atomic-shapes", default="16:4:4:4,8:2:4:4,16:4:8:4,16:4:2:2")
     ap.add_argument("--repeats", type=int, default=10)
     ap.add_argument("--spread", action="store_true",
-                    help="states with episodes started anywhere along the row (croprow_throughput.bench_params)")
+                    help="states with episodes started anywhere along the row (croprow_setup.bench_params)")
     ap.add_argument("--out", type=Path, default=None)
     ap.add_argument("--best", nargs="*", type=Path, default=None,
                     help="print the fastest correct shapes of these sweep JSONs as croprow_throughput.py arguments")
@@ -125,8 +103,6 @@ def main(argv=None) -> int:
         rows = correct_rows([json.loads(p.read_text()) for p in args.best_mode])
         print(min(rows, key=lambda r: r["scan_ms"])["mode"] if rows else "tiered")
         return 0
-    from benchmarks.croprow_throughput import bench_params
-
     env = CropRow(planar=True)
     _, states = jax.jit(jax.vmap(env.reset, in_axes=(0, None)))(
         jax.random.split(jax.random.key(0), args.n_envs), bench_params(env, args.spread))

@@ -226,6 +226,11 @@ def bearing_beam(off: tuple[jax.Array, ...], rot: jax.Array) -> jax.Array:
     # products behind barriers: k0 must not depend on how XLA fuses (and contracts) the program, where a stalk
     # nearer than the tiers' exact domain makes the window matter
     bearing = crossing_bearing(rx + rxe, ry + rye, lambda i, j: rot[i, j], lambda a, b: _bar(a * b)[0])
+    return nearest_beam(bearing)
+
+
+def nearest_beam(bearing: jax.Array) -> jax.Array:
+    """Index of the beam nearest a body-frame bearing (rad), possibly outside [0, R); int32 like `bearing`."""
     return jnp.floor((bearing - ANGLE_MIN) / ANGLE_STEP + 0.5).astype(jnp.int32)
 
 

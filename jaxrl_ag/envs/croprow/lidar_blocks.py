@@ -207,7 +207,7 @@ def _atomic_kernel(width: int, cand: int, n: int, rmax: float, band: tuple[float
     @pl.when(jnp.max(near.astype(jnp.int32)) > 0)
     def _():
         bearing = L.crossing_bearing(px, py, lambda row, col: pose_ref[3 + 3 * row + col], mul)  # `bearing_beam`
-        k0 = jnp.floor((bearing - L.ANGLE_MIN) / L.ANGLE_STEP + 0.5).astype(jnp.int32)
+        k0 = L.nearest_beam(bearing)
         live = near & (k0 + hi > 0) & (k0 - lo < n)
 
         @pl.when(jnp.max(live.astype(jnp.int32)) > 0)
