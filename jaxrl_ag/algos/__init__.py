@@ -66,3 +66,5 @@ register("dqn", "jaxrl_ag.algos.dqn", description="DQN with replay, target netwo
 register("pg", "jaxrl_ag.algos.reinforce",
          description="REINFORCE with a learned baseline (the cartpole seed's policy gradient)")
 register("ppo", "jaxrl_ag.algos.ppo", description="PPO: clipped surrogate, GAE")
+register("tdmpc2", "jaxrl_ag.algos.tdmpc2",
+         description="TD-MPC2: latent world model + MPPI planning (continuous)")
