@@ -10,6 +10,6 @@ Modules: `model` (the networks, two-hot regression, SimNorm), `planner` (MPPI), 
 """
 
 from jaxrl_ag.algos.tdmpc2.config import Config
-from jaxrl_ag.algos.tdmpc2.train import HParams, TrainState, hparams, make_act, make_evaluate, make_loop, make_train
+from jaxrl_ag.algos.tdmpc2.train import HParams, TrainState, make_act, make_evaluate, make_loop, make_train
 
-__all__ = ["Config", "HParams", "TrainState", "hparams", "make_act", "make_evaluate", "make_loop", "make_train"]
+__all__ = ["Config", "HParams", "TrainState", "make_act", "make_evaluate", "make_loop", "make_train"]

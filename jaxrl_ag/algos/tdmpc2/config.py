@@ -4,8 +4,11 @@ MODEL_SIZE`) and a small model for CPU runs."""
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
+
+import jax.numpy as jnp
 
 from jaxrl_ag.algos.common import config as C
 from jaxrl_ag.algos.tdmpc2.model import ModelDims, conv1d_output_length
@@ -85,18 +88,29 @@ class Config:
     # --- logging
     num_logs: int = 50
     eval_episodes: int = 10  # official eval_episodes
-    progress: bool = False
+    progress: bool = False  # a progress bar through jax.debug.callback (leave off when vmapping seeds)
+    devices: int = 1  # split the env batch and each update's batch across devices (algos/common/sharding.py)
 
     PRESETS: ClassVar[dict[str, dict[str, Any]]] = {
+        # The smallest run that exercises every piece (seeding, the pretraining burst, planning with the
+        # termination head, online updates, evaluation): seconds on a CPU; it learns nothing.
+        "tiny": {"num_envs": 2, "total_steps": 200, "seed_steps": 40, "pretrain_updates": 4, "utd_ratio": 0.5,
+                 "buffer_size": 200, "batch_size": 8, "latent_dim": 16, "mlp_dim": 16, "enc_dim": 16,
+                 "num_q": 2, "num_samples": 16, "num_elites": 4, "num_pi_trajs": 2, "iterations": 2,
+                 "episodic": True, "num_logs": 2, "eval_episodes": 2},
         # Official MODEL_SIZE 1 and 5 (common/__init__.py).
         "1M": {"enc_dim": 256, "mlp_dim": 384, "latent_dim": 128, "num_enc_layers": 2, "num_q": 2},
         "5M": {"enc_dim": 256, "mlp_dim": 512, "latent_dim": 512, "num_enc_layers": 2, "num_q": 5},
-        # A small model and planner for 2-core CPUs (ours): cartpole-continuous in a few minutes.
+        # A small model and planner for 2-core CPUs (ours): cartpole-continuous in about 4,000 env steps.
+        # Against the official values, a shorter value horizon (discount 0.95: 20 steps, where the episode
+        # rule gives 0.99 for 500-step episodes), faster target tracking (tau 0.05) and a larger learning
+        # rate (1e-3), so that the value function, from which a 3-step plan learns where the pole falls,
+        # settles within the run.
         "cpu-small": {"enc_dim": 64, "mlp_dim": 64, "latent_dim": 32, "num_q": 2, "num_samples": 64,
                       "num_elites": 8, "num_pi_trajs": 4, "iterations": 3, "batch_size": 64,
                       "seed_steps": 1000, "pretrain_updates": 500, "num_envs": 4, "utd_ratio": 0.5,
-                      "total_steps": 8_000, "buffer_size": 8_000, "episodic": True, "num_logs": 16,
-                      "eval_episodes": 4},
+                      "total_steps": 4_000, "buffer_size": 4_000, "episodic": True, "num_logs": 8,
+                      "discount": 0.95, "tau": 0.05, "lr": 1e-3, "eval_episodes": 8},
     }
 
     def __post_init__(self):
@@ -135,6 +149,7 @@ class Config:
         C.require(self.plan_batch >= 0, f"{name}.plan_batch must be >= 0, got {self.plan_batch}")
         C.require(self.plan_batch == 0 or self.num_envs % self.plan_batch == 0,
                   f"{name}.plan_batch ({self.plan_batch}) must divide num_envs ({self.num_envs})")
+        C.check_devices(self, "num_envs", "batch_size")
         upi = self.utd_ratio * self.num_envs
         C.require(abs(upi - round(upi)) < 1e-9 and round(upi) >= 1,
                   f"{name}: utd_ratio * num_envs = {upi:g} must be a whole number >= 1 (updates per vector step)")
@@ -162,9 +177,10 @@ class Config:
                   f"{name}: {seed_iters} seeding vector steps cannot hold one sub-trajectory of "
                   f"horizon {self.horizon} per env; raise seed_steps")
         C.require(seed_iters < self.num_iters,
-                  f"{name}: seeding takes {seed_iters} of the run's {self.num_iters} vector steps "
-                  f"(seed_steps={self.resolved_seed_steps(params)}, num_envs={self.num_envs}, "
-                  f"env steps taken={self.env_steps}): the agent would never plan or learn online")
+                  f"seed_steps={self.resolved_seed_steps(params)} leaves no update: seeding takes {seed_iters} "
+                  f"of the run's {self.num_iters} vector steps of num_envs={self.num_envs} (the run takes "
+                  f"{self.env_steps} env steps: total_steps rounded down to whole log intervals), so the agent "
+                  "would never plan or learn online")
 
     # --- derived sizes
     @property
@@ -223,6 +239,13 @@ class Config:
         return ModelDims(obs_dim, action_dim, self.latent_dim, self.mlp_dim, self.enc_dim, self.num_enc_layers,
                          self.num_q, self.num_bins, self.vmin, self.vmax, self.simnorm_dim, self.dropout,
                          self.log_std_min, self.log_std_max, self.encoder, self.num_channels, self.episodic)
+
+    def hparams(self) -> Any:
+        """The settings that may be arrays (`train.HParams`), from this config."""
+        from jaxrl_ag.algos.tdmpc2.train import HParams
+
+        return HParams(**{f.name: jnp.asarray(getattr(self, f.name), jnp.float32)
+                          for f in dataclasses.fields(HParams)})
 
     def mppi(self, action_dim: int, discount: float) -> MPPISettings:
         return MPPISettings(self.horizon, self.plan_iterations(action_dim), self.num_samples, self.num_elites,

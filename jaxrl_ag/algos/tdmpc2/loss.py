@@ -53,18 +53,22 @@ class LossCoefs(NamedTuple):
 
 
 def draw_noise(key: jax.Array, model: WorldModel, horizon: int, batch_size: int) -> LossNoise:
+    """One update's draws: standard normals for the policy samples, Bernoulli(1 - dropout) keep-masks
+    and two pairs of distinct Q heads. Each kind comes from one draw split into its parts (one random
+    kernel per kind: a separate draw per array multiplies the compiled program's random-number code)."""
     d = model.dims
-    k = jax.random.split(key, 6)
-    keep = lambda kk, n, t: (jax.random.bernoulli(kk, 1.0 - d.dropout, (n, t, batch_size, d.mlp_dim))  # noqa: E731
-                             if d.dropout > 0 else None)
-    return LossNoise(
-        jax.random.normal(k[0], (horizon, batch_size, d.action_dim)),
-        random_heads(k[1], d.num_q),
-        keep(k[2], d.num_q, horizon),
-        jax.random.normal(k[3], (horizon + 1, batch_size, d.action_dim)),
-        random_heads(k[4], d.num_q),
-        keep(k[5], 2, horizon + 1),
-    )
+    h, b = horizon, batch_size
+    k_eps, k_keep, k_heads = jax.random.split(key, 3)
+    eps = jax.random.normal(k_eps, ((2 * h + 1) * b, d.action_dim))
+    td_eps, pi_eps = eps[: h * b].reshape(h, b, -1), eps[h * b:].reshape(h + 1, b, -1)
+    td_heads, pi_heads = random_heads(k_heads, d.num_q, pairs=2)
+    value_keep = pi_keep = None
+    if d.dropout > 0:
+        n_value, n_pi = d.num_q * h, 2 * (h + 1)
+        keep = jax.random.uniform(k_keep, ((n_value + n_pi) * b, d.mlp_dim)) < 1.0 - d.dropout
+        value_keep = keep[: n_value * b].reshape(d.num_q, h, b, -1)
+        pi_keep = keep[n_value * b:].reshape(2, h + 1, b, -1)
+    return LossNoise(td_eps, td_heads, value_keep, pi_eps, pi_heads, pi_keep)
 
 
 def td_targets(model: WorldModel, params: Params, target_qs: Params, next_z: jax.Array, batch: Batch,
@@ -81,10 +85,12 @@ def world_model_loss(params: Params, target_qs: Params, model: WorldModel, batch
     d = model.dims
     h = batch.action.shape[0]
     w = rho ** jnp.arange(h, dtype=jnp.float32)
-    next_z = jax.lax.stop_gradient(model.encode(params, batch.obs[1:]))
+    # One encoder pass over obs_0..H (the gradient flows through z_0 only, as in the official two passes).
+    z_all = model.encode(params, batch.obs)
+    next_z = jax.lax.stop_gradient(z_all[1:])
     td = td_targets(model, params, target_qs, next_z, batch, noise.td_eps, noise.td_heads, discount)
 
-    z = model.encode(params, batch.obs[0])
+    z = z_all[0]
     zs, consistency = [z], 0.0
     for t in range(h):  # unrolled: H is small, and a scan costs more than its body on a CPU
         z = model.next(params, z, batch.action[t])

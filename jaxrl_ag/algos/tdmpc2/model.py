@@ -82,20 +82,11 @@ def two_hot_inv(logits: jax.Array, num_bins: int, vmin: float, vmax: float) -> j
 
 
 def soft_ce(logits: jax.Array, target: jax.Array, num_bins: int, vmin: float, vmax: float) -> jax.Array:
-    """Cross-entropy (...) between logits (..., num_bins) and the two-hot encoding of scalars (...).
-
-    The same sum as -sum(two_hot(target) * log_softmax(logits)), read off the two bins that carry the
-    target's mass instead of multiplying by a mostly-zero (..., num_bins) array."""
-    bin_size = (vmax - vmin) / (num_bins - 1)
+    """Cross-entropy (...) between logits (..., num_bins) and the two-hot encoding of scalars (...):
+    -sum(two_hot(target) * log_softmax(logits)), as the official `soft_ce`."""
     target = jnp.broadcast_to(target, logits.shape[:-1])
-    pos = (jnp.clip(symlog(target), vmin, vmax) - vmin) / bin_size
-    idx = jnp.floor(pos)
-    offset = pos - idx
-    idx = idx.astype(jnp.int32)
     logp = jax.nn.log_softmax(logits, axis=-1)
-    lower = jnp.take_along_axis(logp, idx[..., None], axis=-1)[..., 0]
-    upper = jnp.take_along_axis(logp, ((idx + 1) % num_bins)[..., None], axis=-1)[..., 0]
-    return -((1.0 - offset) * lower + offset * upper)
+    return -jnp.sum(two_hot(target, num_bins, vmin, vmax) * logp, axis=-1)
 
 
 def simnorm(x: jax.Array, group: int) -> jax.Array:
@@ -117,6 +108,44 @@ def mish(x: jax.Array) -> jax.Array:
 
 
 # --- layers ------------------------------------------------------------------------------------------
+
+@jax.custom_vjp
+def layer_norm(x: jax.Array, scale: jax.Array, bias: jax.Array) -> jax.Array:
+    """LayerNorm over the last axis, torch's formula: (x - mean) / sqrt(var + 1e-5) * scale + bias with the
+    biased variance. Its gradient is written out (a custom VJP) because autodiff's one takes twice the
+    kernels, and a small model's update is a few hundred kernels of which the LayerNorms are the most;
+    the tests check both against autodiff of the plain formula. `scale`, `bias`: (features,)."""
+    return _layer_norm_fwd(x, scale, bias)[0]
+
+
+def _layer_norm_fwd(x, scale, bias):
+    mean = jnp.mean(x, axis=-1, keepdims=True)
+    centred = x - mean
+    rstd = jax.lax.rsqrt(jnp.mean(centred * centred, axis=-1, keepdims=True) + LAYER_NORM_EPS)
+    xhat = centred * rstd
+    return xhat * scale + bias, (xhat, rstd, scale)
+
+
+def _layer_norm_bwd(res, dy):
+    xhat, rstd, scale = res
+    g = dy * scale
+    dx = rstd * (g - jnp.mean(g, axis=-1, keepdims=True) - xhat * jnp.mean(g * xhat, axis=-1, keepdims=True))
+    batch = tuple(range(dy.ndim - 1))
+    return dx, jnp.sum(dy * xhat, axis=batch), jnp.sum(dy, axis=batch)
+
+
+layer_norm.defvjp(_layer_norm_fwd, _layer_norm_bwd)
+
+
+class LayerNorm(nn.Module):
+    """`layer_norm` with learned `scale` (ones) and `bias` (zeros), named as flax's LayerNorm."""
+
+    @nn.compact
+    def __call__(self, x: jax.Array) -> jax.Array:
+        scale = self.param("scale", nn.initializers.ones, (x.shape[-1],), jnp.float32)
+        bias = self.param("bias", nn.initializers.zeros, (x.shape[-1],), jnp.float32)
+        return layer_norm(x, scale, bias)
+
 
 _weight_init = nn.initializers.normal(0.02)
 
@@ -151,7 +180,7 @@ class NormedLinear(nn.Module):
         x = Linear(self.features, self.dtype, name="linear")(x)
         if keep is not None and self.dropout > 0:
             x = jnp.where(keep, x / (1.0 - self.dropout), 0.0)
-        x = nn.LayerNorm(epsilon=LAYER_NORM_EPS, name="ln")(x)
+        x = LayerNorm(name="ln")(x)
         return simnorm(x, self.simnorm) if self.simnorm else mish(x)
 
 
@@ -248,6 +277,25 @@ class ModelDims:
     episodic: bool = False  # with a termination head
 
 
+def _init_kind(path: tuple[str, ...]) -> str:
+    """How the parameter at `path` (e.g. ("reward", "layer_2", "kernel")) starts: "normal" (N(0, 0.02^2)),
+    "conv" (torch's default convolution init), "zeros" or "ones" (the official `init.weight_init` and
+    `init.zero_` of the reward head's and the Q heads' last weights)."""
+    name, parent = path[-1], path[-2]
+    if name == "bias":
+        return "zeros"
+    if parent == "ln":
+        return "ones"  # LayerNorm scale
+    if parent.startswith("conv_"):
+        return "conv"
+    last_linear = parent.startswith("layer_") and name == "kernel"  # an MLP's plain last Linear
+    return "zeros" if last_linear and path[0] in ("reward", "qs") else "normal"
+
+
+def _total(shapes: list[tuple[int, ...]], kinds: list[str], kind: str) -> int:
+    return int(sum(np.prod(s) for s, k in zip(shapes, kinds, strict=True) if k == kind))
+
+
 class WorldModel:
     """The networks and their pure forward functions. `dtype` is the matmul dtype (float32 or bfloat16);
     two instances with different dtypes share the same parameters."""
@@ -271,7 +319,36 @@ class WorldModel:
 
     def init(self, key: jax.Array) -> Params:
         """Fresh parameters: {"encoder", "dynamics", "reward", "pi", "qs" (leading num_q axis),
-        ["termination"]}."""
+        ["termination"]}, initialised as the official `init.weight_init` (see the module docstring).
+
+        The values come from two draws for the whole model (the Linear kernels' normals, the
+        convolutions' uniforms) cut into the parameters' shapes, rather than one draw per parameter as
+        flax's initialisers make: each draw is a few compiled kernels, and a model of 40 parameters then
+        took longer to compile than its update. The shapes and names are flax's (`nn.Module.init`, run
+        abstractly)."""
+        abstract = jax.eval_shape(self._flax_init, key)
+        leaves, tree = jax.tree_util.tree_flatten_with_path(abstract)
+        kinds = [_init_kind(tuple(getattr(k, "key", k) for k in path)) for path, _ in leaves]
+        shapes = [leaf.shape for _, leaf in leaves]
+        k_normal, k_conv = jax.random.split(key)
+        draws = {"normal": jax.random.normal(k_normal, (_total(shapes, kinds, "normal"),)) * 0.02,
+                 "conv": jax.random.uniform(k_conv, (_total(shapes, kinds, "conv"),), minval=-1.0, maxval=1.0)}
+        used = {"normal": 0, "conv": 0}
+        out = []
+        for shape, kind in zip(shapes, kinds, strict=True):
+            if kind in draws:
+                size = int(np.prod(shape))
+                x = draws[kind][used[kind]: used[kind] + size].reshape(shape)
+                used[kind] += size
+                if kind == "conv":  # torch's default U(+-1/sqrt(fan_in)); flax kernels are (k, in, out)
+                    x = x / np.sqrt(np.prod(shape[-3:-1]))
+            else:
+                x = jnp.full(shape, 1.0 if kind == "ones" else 0.0, jnp.float32)
+            out.append(x)
+        return jax.tree_util.tree_unflatten(tree, out)
+
+    def _flax_init(self, key: jax.Array) -> Params:
+        """The parameter tree as flax builds it (only its shapes are used)."""
         d = self.dims
         keys = jax.random.split(key, 6)
         obs = jnp.zeros((1, d.obs_dim))
@@ -337,9 +414,14 @@ class WorldModel:
         return two_hot_inv(self.q_logits(sub, z, a, keep), d.num_bins, d.vmin, d.vmax)
 
 
-def random_heads(key: jax.Array, num_q: int) -> jax.Array:
-    """Two distinct Q-head indices, uniformly (official: `torch.randperm(num_q)[:2]`)."""
-    return jax.random.permutation(key, num_q)[:2].astype(jnp.int32)
+def random_heads(key: jax.Array, num_q: int, pairs: int | None = None) -> jax.Array:
+    """Two distinct Q-head indices (2,) int32, uniformly over ordered pairs, as the official
+    `torch.randperm(num_q)[:2]`: the first uniform over the heads, the second over the others. With
+    `pairs=k`, k independent pairs (k, 2)."""
+    shape = (2,) if pairs is None else (pairs, 2)
+    ij = jax.random.randint(key, shape, 0, jnp.array([num_q, num_q - 1], jnp.int32))
+    first, second = ij[..., 0], ij[..., 1]
+    return jnp.stack([first, second + (second >= first)], axis=-1).astype(jnp.int32)
 
 
 def param_count(params: Params) -> int:

@@ -25,18 +25,22 @@ from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from jaxrl_ag.algos.tdmpc2.model import Params, WorldModel, mlp_matmul_flops, random_heads
 
 
 class LatentModel(NamedTuple):
-    """What MPPI needs of a model; z is (S, latent), a is (S, action_dim)."""
+    """What MPPI needs of a model; z is (S, latent), a is (S, action_dim). The planner draws every random
+    number itself, up front (one draw per kind rather than one per use: each draw site is a few compiled
+    kernels), and hands the model its share: standard normals for the policy, Q-head indices."""
 
     next: Callable[[jax.Array, jax.Array], jax.Array]  # (z, a) -> z'
     reward: Callable[[jax.Array, jax.Array], jax.Array]  # (z, a) -> r (S,)
-    policy: Callable[[jax.Array, jax.Array], jax.Array]  # (z, key) -> a sampled from the prior
-    value: Callable[[jax.Array, jax.Array, jax.Array], jax.Array]  # (z, a, key) -> Q (S,)
+    policy: Callable[[jax.Array, jax.Array], jax.Array]  # (z, eps ~ N(0, 1) (S, action_dim)) -> a
+    value: Callable[[jax.Array, jax.Array, jax.Array], jax.Array]  # (z, a, heads (2,) int32) -> Q (S,)
     terminated: Callable[[jax.Array], jax.Array] | None = None  # z -> bool (S,), the episode ended on arrival
+    num_q: int = 2  # Q heads that `heads` index (two distinct ones are drawn per value estimate)
 
 
 @dataclass(frozen=True)
@@ -65,22 +69,21 @@ def latent_model(model: WorldModel, params: Params) -> LatentModel:
     (official `Q(..., return_type='avg')`), without dropout."""
     d = model.dims
 
-    def policy(z, key):
-        eps = jax.random.normal(key, z.shape[:-1] + (d.action_dim,))
-        return model.pi(params, z, eps)[0]
-
-    def value(z, a, key):
-        return model.q_values(params["qs"], random_heads(key, d.num_q), z, a).mean(0)
+    def value(z, a, heads):
+        return model.q_values(params["qs"], heads, z, a).mean(0)
 
     terminated = None
     if d.episodic:
         terminated = lambda z: model.termination_logit(params, z) > 0.0  # noqa: E731  sigmoid > 0.5
-    return LatentModel(lambda z, a: model.next(params, z, a), lambda z, a: model.reward(params, z, a), policy,
-                       value, terminated)
+    return LatentModel(lambda z, a: model.next(params, z, a), lambda z, a: model.reward(params, z, a),
+                       lambda z, eps: model.pi(params, z, eps)[0], value, terminated, d.num_q)
 
 
-def estimate_value(m: LatentModel, z: jax.Array, actions: jax.Array, discount: float, key: jax.Array) -> jax.Array:
-    """Value (S,) of action sequences `actions` (horizon, S, action_dim) from latents z (S, latent)."""
+def estimate_value(m: LatentModel, z: jax.Array, actions: jax.Array, discount: float, eps: jax.Array,
+                   heads: jax.Array) -> jax.Array:
+    """Value (S,) of action sequences `actions` (horizon, S, action_dim) from latents z (S, latent):
+    discounted latent rewards, then Q(z_H, pi(z_H)) with policy noise `eps` (S, action_dim) and Q heads
+    `heads` (2,); nothing after a predicted termination (official `_estimate_value`)."""
 
     def step(carry, a):
         z, g, disc, term = carry
@@ -93,19 +96,44 @@ def estimate_value(m: LatentModel, z: jax.Array, actions: jax.Array, discount: f
 
     zeros = jnp.zeros(z.shape[:-1], jnp.float32)
     (z, g, disc, term), _ = jax.lax.scan(step, (z, zeros, jnp.ones((), jnp.float32), zeros), actions)
-    k_pi, k_q = jax.random.split(key)
-    return g + disc * (1.0 - term) * m.value(z, m.policy(z, k_pi), k_q)
+    return g + disc * (1.0 - term) * m.value(z, m.policy(z, eps), heads)
 
 
-def policy_rollout(m: LatentModel, z: jax.Array, horizon: int, key: jax.Array) -> jax.Array:
-    """Action sequences (horizon, P, action_dim) of the policy prior from latents z (P, latent)."""
-    actions = []
-    for t, k in enumerate(jax.random.split(key, horizon)):
-        a = m.policy(z, k)
-        actions.append(a)
-        if t < horizon - 1:
-            z = m.next(z, a)
-    return jnp.stack(actions)
+def policy_rollout(m: LatentModel, z: jax.Array, eps: jax.Array) -> jax.Array:
+    """Action sequences (horizon, P, action_dim) of the policy prior from latents z (P, latent), with
+    policy noise `eps` (horizon, P, action_dim)."""
+
+    def step(z, e):
+        a = m.policy(z, e)
+        return m.next(z, a), a
+
+    z, actions = jax.lax.scan(step, z, eps[:-1])  # a scan: the body is compiled once
+    return jnp.concatenate([actions, m.policy(z, eps[-1])[None]], axis=0)
+
+
+class PlanNoise(NamedTuple):
+    """The random draws of one decision (for `plan`'s settings and one env)."""
+
+    pi_eps: jax.Array  # (horizon, num_pi_trajs, action_dim): the policy trajectories
+    sample_eps: jax.Array  # (iterations, horizon, num_samples - num_pi_trajs, action_dim): the Gaussian
+    value_eps: jax.Array  # (iterations, num_samples, action_dim): pi(z_H) in the value estimates
+    heads: jax.Array  # (iterations, 2) int32: the Q heads of each iteration's value estimate
+    action_eps: jax.Array  # (action_dim,): exploration noise of the action taken
+    gumbel: jax.Array  # (num_elites,): the draw of the elite whose first action is taken
+
+
+def draw_plan_noise(key: jax.Array, s: MPPISettings, action_dim: int, num_q: int) -> PlanNoise:
+    """All of one decision's draws: the standard normals as one draw split into parts, the heads and the
+    Gumbel noise (of the official Gumbel-softmax elite choice) as one draw each."""
+    h, a, it, n_pi = s.horizon, action_dim, s.iterations, s.num_pi_trajs
+    n_rand = s.num_samples - n_pi
+    sizes = (h * n_pi, it * h * n_rand, it * s.num_samples, 1)
+    k_eps, k_heads, k_gumbel = jax.random.split(key, 3)
+    eps = jax.random.normal(k_eps, (sum(sizes), a))
+    parts = jnp.split(eps, list(np.cumsum(sizes)[:-1]), axis=0)
+    return PlanNoise(parts[0].reshape(h, n_pi, a), parts[1].reshape(it, h, n_rand, a),
+                     parts[2].reshape(it, s.num_samples, a), random_heads(k_heads, num_q, pairs=it),
+                     parts[3][0], jax.random.gumbel(k_gumbel, (s.num_elites,)))
 
 
 def plan(m: LatentModel, s: MPPISettings, z: jax.Array, prev_mean: jax.Array, key: jax.Array,
@@ -113,20 +141,19 @@ def plan(m: LatentModel, s: MPPISettings, z: jax.Array, prev_mean: jax.Array, ke
     """One MPPI decision from the latent z (latent,); `prev_mean` (horizon, action_dim) is the previous
     decision's `Plan.mean` (zeros at an episode's start)."""
     h, a_dim = prev_mean.shape
-    n_pi, n_rand = s.num_pi_trajs, s.num_samples - s.num_pi_trajs
-    k_pi, k_iter, k_pick, k_noise = jax.random.split(key, 4)
+    n_pi = s.num_pi_trajs
+    noise = draw_plan_noise(key, s, a_dim, m.num_q)
     zs = jnp.broadcast_to(z, (s.num_samples,) + z.shape)
-    pi_actions = policy_rollout(m, zs[:n_pi], h, k_pi) if n_pi > 0 else jnp.zeros((h, 0, a_dim))
+    pi_actions = policy_rollout(m, zs[:n_pi], noise.pi_eps) if n_pi > 0 else jnp.zeros((h, 0, a_dim))
     mean = jnp.concatenate([prev_mean[1:], jnp.zeros((1, a_dim), prev_mean.dtype)], 0)
     std = jnp.full((h, a_dim), s.max_std, jnp.float32)
 
-    def iteration(carry, k):
+    def iteration(carry, draws):
         mean, std, _, _ = carry
-        k_r, k_v = jax.random.split(k)
-        r = jax.random.normal(k_r, (h, n_rand, a_dim))
-        sampled = jnp.clip(mean[:, None] + std[:, None] * r, -1.0, 1.0)
+        sample_eps, value_eps, heads = draws
+        sampled = jnp.clip(mean[:, None] + std[:, None] * sample_eps, -1.0, 1.0)
         actions = jnp.concatenate([pi_actions, sampled], axis=1)
-        value = jnp.nan_to_num(estimate_value(m, zs, actions, s.discount, k_v), nan=0.0)
+        value = jnp.nan_to_num(estimate_value(m, zs, actions, s.discount, value_eps, heads), nan=0.0)
         elite_value, idx = jax.lax.top_k(value, s.num_elites)
         elites = actions[:, idx]  # (h, E, a_dim)
         score = jnp.exp(s.temperature * (elite_value - elite_value.max()))
@@ -138,12 +165,13 @@ def plan(m: LatentModel, s: MPPISettings, z: jax.Array, prev_mean: jax.Array, ke
         return (mean, std, elites, score), None
 
     init = (mean, std, jnp.zeros((h, s.num_elites, a_dim)), jnp.zeros((s.num_elites,)))
-    (mean, std, elites, score), _ = jax.lax.scan(iteration, init, jax.random.split(k_iter, s.iterations))
-    # Official: a Gumbel-softmax sample of the elites by score, i.e. a categorical draw.
-    pick = jax.random.categorical(k_pick, jnp.log(score))
+    (mean, std, elites, score), _ = jax.lax.scan(
+        iteration, init, (noise.sample_eps, noise.value_eps, noise.heads))
+    # Official: a Gumbel-softmax sample of the elites by score, i.e. argmax(log score + Gumbel noise).
+    pick = jnp.argmax(jnp.log(score) + noise.gumbel)
     action = elites[0, pick]
     if not eval_mode:
-        action = action + std[0] * jax.random.normal(k_noise, (a_dim,))
+        action = action + std[0] * noise.action_eps
     return Plan(jnp.clip(action, -1.0, 1.0), mean, std)
 
 

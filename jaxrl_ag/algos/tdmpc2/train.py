@@ -21,12 +21,13 @@ from __future__ import annotations
 from typing import Any
 
 import jax
+import jax.flatten_util
 import jax.numpy as jnp
 import optax
 from flax import struct
 
 from jaxrl_ag.algos.common import config as C
-from jaxrl_ag.algos.common import optim
+from jaxrl_ag.algos.common import optim, sharding
 from jaxrl_ag.algos.common.evaluate import EvalResult, max_episode_steps
 from jaxrl_ag.algos.common.loop import Loop, episode_metrics, make_finish, make_train_fn
 from jaxrl_ag.algos.tdmpc2 import buffer as replay
@@ -53,12 +54,6 @@ class HParams:
     reward_coef: jax.Array
     value_coef: jax.Array
     termination_coef: jax.Array
-
-
-def hparams(cfg: Config) -> HParams:
-    return HParams(*(jnp.asarray(getattr(cfg, f), jnp.float32) for f in (
-        "lr", "tau", "entropy_coef", "prior_coef", "consistency_coef", "reward_coef", "value_coef",
-        "termination_coef")))
 
 
 @struct.dataclass
@@ -162,16 +157,23 @@ def make_evaluate(cfg: Config):
             return (t + 1, ts.obs, ts.state, means, ret + jnp.where(live, ts.reward, 0.0),
                     length + live.astype(jnp.int32), done | ts.done)
 
-        _, _, _, _, ret, length, _ = jax.lax.while_loop(cond, body, carry)
-        return EvalResult(ret, length)
+        _, _, _, _, ret, length, done = jax.lax.while_loop(cond, body, carry)
+        return EvalResult(ret, length, done)
 
     return evaluate
+
+
+def _global_norm(tree: Any) -> jax.Array:
+    """The gradient norm before clipping, over the parameters as one vector: one reduction, not one per
+    leaf (`optax.global_norm` sums a square per leaf, a few kernels each)."""
+    return jnp.linalg.norm(jax.flatten_util.ravel_pytree(tree)[0])
 
 
 def make_update(cfg: Config, s: _Setup, tx: optax.GradientTransformation, tx_pi: optax.GradientTransformation):
     """`update(state, key, counts) -> (state, metrics)`: one gradient update of the world model, the policy
     prior and the target Qs from a batch drawn with `counts` (`buffer.start_index`)."""
     model, h = s.model, cfg.horizon
+    mesh = sharding.mesh(cfg.devices)
 
     def update(state: TrainState, key: jax.Array, counts: jax.Array):
         hp = state.hp
@@ -179,6 +181,7 @@ def make_update(cfg: Config, s: _Setup, tx: optax.GradientTransformation, tx_pi:
                           hp.entropy_coef, hp.prior_coef)
         k_batch, k_noise = jax.random.split(key)
         batch, _ = replay.sample(state.buffer, k_batch, cfg.batch_size, h, counts)
+        batch = sharding.split_batch(batch, mesh, cfg.batch_size, axis=1)  # time-major: B is axis 1
         noise = draw_noise(k_noise, model, h, cfg.batch_size)
         params = state.params
         world = {k: v for k, v in params.items() if k != "pi"}
@@ -201,8 +204,8 @@ def make_update(cfg: Config, s: _Setup, tx: optax.GradientTransformation, tx_pi:
         pi_params, pi_opt_state = optim.step(tx_pi, params["pi"], pi_grads, state.pi_opt_state, hp.lr)
         params = {**params, "pi": pi_params}
         target_qs = optax.incremental_update(params["qs"], state.target_qs, hp.tau)
-        metrics = {**wm_metrics, "grad_norm": optax.global_norm(grads), **pi_metrics,
-                   "pi_grad_norm": optax.global_norm(pi_grads)}
+        metrics = {**wm_metrics, "grad_norm": _global_norm(grads), **pi_metrics,
+                   "pi_grad_norm": _global_norm(pi_grads)}
         state = state.replace(params=params, target_qs=target_qs, opt_state=opt_state, pi_opt_state=pi_opt_state,
                               scale=scale, updates=state.updates + 1)
         return state, metrics
@@ -219,17 +222,23 @@ def make_loop(cfg: Config) -> tuple[Loop, Any]:
     tx_pi = optim.clipped_adam(cfg.grad_clip_norm, eps=1e-5)  # official pi_optim eps
     upi, burst, seed_iters = cfg.updates_per_iter, s.pretrain_updates, s.seed_iters
     update = make_update(cfg, s, tx, tx_pi)
+    mesh = sharding.mesh(cfg.devices)
+
+    def split(tree):
+        """Constrain the env-batched leaves (env axis first) to be split across the devices."""
+        return sharding.split_batch(tree, mesh, n)
 
     def init(key: jax.Array, hp: HParams | None = None) -> TrainState:
-        hp = hparams(cfg) if hp is None else hp
+        hp = cfg.hparams() if hp is None else hp
         k_model, k_env, key = jax.random.split(key, 3)
         params = model.init(k_model)
         world = {k: v for k, v in params.items() if k != "pi"}
         obs, env_state = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(k_env, n), s.env_params)
         buf = replay.init(n, cfg.capacity_per_env, s.obs_dim, s.action_dim)
+        buf, env_state, obs, plan_mean, ep_step = split((buf, env_state, obs, jnp.zeros((n, h, s.action_dim)),
+                                                         jnp.zeros((n,), jnp.int32)))
         return TrainState(params, params["qs"], tx.init(world), tx_pi.init(params["pi"]),
-                          jnp.ones((), jnp.float32), buf, env_state, obs,
-                          jnp.zeros((n, h, s.action_dim), jnp.float32), jnp.zeros((n,), jnp.int32), key,
+                          jnp.ones((), jnp.float32), buf, env_state, obs, plan_mean, ep_step, key,
                           jnp.zeros((), jnp.int32), hp)
 
     def iteration(state: TrainState, it: jax.Array):
@@ -247,11 +256,11 @@ def make_loop(cfg: Config) -> tuple[Loop, Any]:
         buf = replay.add(state.buffer, state.obs, action, ts.reward, ts.info["final_obs"], ts.terminated,
                          state.ep_step)
         done = ts.done
-        state = state.replace(
-            buffer=buf, env_state=ts.state, obs=ts.obs, key=key,
-            plan_mean=jnp.where(done[:, None, None], 0.0, plan_mean),
-            ep_step=jnp.where(done, 0, state.ep_step + 1),
-        )
+        buf, env_state, obs, plan_mean, ep_step = split((
+            buf, ts.state, ts.obs, jnp.where(done[:, None, None], 0.0, plan_mean),
+            jnp.where(done, 0, state.ep_step + 1)))
+        state = state.replace(buffer=buf, env_state=env_state, obs=obs, key=key, plan_mean=plan_mean,
+                              ep_step=ep_step)
 
         # The pretraining burst at the end of seeding, then upi updates per vector step (while_loop: the
         # count depends only on the unbatched `it`, so it stays one loop under a vmap over seeds).
@@ -268,11 +277,12 @@ def make_loop(cfg: Config) -> tuple[Loop, Any]:
 
         state, sums = jax.lax.fori_loop(0, num_updates, body, (state, sums0))
         denom = jnp.maximum(num_updates, 1).astype(jnp.float32)
-        metrics = {
+        metrics = {  # each loss-like metric: the mean over this vector step's updates, 0 where none ran
             **episode_metrics(ts.info),
-            **{k: sums[k] / denom for k in names},
-            "updates_sum": num_updates.astype(jnp.float32),
-            "terminations_sum": jnp.sum(ts.terminated).astype(jnp.float32),
+            **{f"{k}_sum": sums[k] / denom for k in names},
+            "update_iters": (num_updates > 0).astype(jnp.int32),
+            "updates_per_step": num_updates.astype(jnp.float32),
+            "termination_rate": jnp.mean(ts.terminated.astype(jnp.float32)),
         }
         return state, metrics
 
