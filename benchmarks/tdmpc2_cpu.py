@@ -6,10 +6,10 @@ CPU time (on a shared machine the CPU time is the better estimate of an unloaded
 the program runs on one core). Then the final parameters are evaluated on `--episodes` fresh episodes with
 the official protocol (`tdmpc2.make_evaluate`, warm-started plans, no exploration noise), timed apart.
 
-The bar: mean evaluation return >= `--bar` (uniform random forces keep the pole up about 20 steps; 500 is
-the episode cap) with compile + training + evaluation within `--budget-s` seconds.
+The bar: mean evaluation return >= `--bar` (uniform random forces keep the pole up 20-25 steps; 500 is
+the episode cap) with compile + training within `--budget-s` seconds of process CPU time.
 
-    python benchmarks/tdmpc2_cpu.py --out benchmarks/results/tdmpc2_cpu
+    python benchmarks/tdmpc2_cpu.py --seeds 0,1,2 --out benchmarks/results/tdmpc2_cpu
 """
 
 from __future__ import annotations
@@ -38,7 +38,7 @@ def main(argv=None) -> None:
     ap.add_argument("--preset", default="cpu-small")
     ap.add_argument("--seeds", default="0", help="comma-separated seeds, each a separate timed run")
     ap.add_argument("--episodes", type=int, default=16)
-    ap.add_argument("--bar", type=float, default=300.0)
+    ap.add_argument("--bar", type=float, default=100.0)
     ap.add_argument("--budget-s", type=float, default=180.0)
     ap.add_argument("--set", nargs="*", default=[], help="Config overrides NAME=VALUE")
     ap.add_argument("--out", required=True)

@@ -9,8 +9,10 @@ with random weights (the cost of a plan does not depend on their values). Report
 - matmul_gflop_per_plan: our count of the plan's multiply-add FLOPs, layer by layer
   (`planner.plan_matmul_flops`: dynamics and reward at each of the 3 steps, a policy pass and two Q heads
   at the end, for each of 512 samples in each of 6 iterations, plus the policy trajectories and the
-  encoder); xla_gflop_per_plan: XLA's own count for the compiled program (`cost_analysis()["flops"]`,
-  elementwise work included);
+  encoder); traced_matmul_gflop_per_plan: the same counted from the traced program, every `dot_general`
+  times its scans' trip counts (`planner.traced_matmul_flops`), which must agree; XLA's `cost_analysis()["flops"]`
+  is kept as xla_gflop_per_plan_loop_bodies_once (it counts each loop body once, elementwise work
+  included);
 - achieved_tflops = matmul FLOPs x plans_per_s, and peak_fraction = achieved / the card's dense peak for
   the matmul precision used (`--peak-tflops`, or the table below for the device found);
 - robots_at_10hz = plans_per_s / 10 (the crop row's control rate).
@@ -39,7 +41,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 from jaxrl_ag.algos.common.loop import COMPILER_OPTIONS  # noqa: E402
 from jaxrl_ag.algos.tdmpc2 import Config  # noqa: E402
 from jaxrl_ag.algos.tdmpc2.model import WorldModel, param_count  # noqa: E402
-from jaxrl_ag.algos.tdmpc2.planner import latent_model, plan, plan_matmul_flops  # noqa: E402
+from jaxrl_ag.algos.tdmpc2.planner import latent_model, plan, plan_matmul_flops, traced_matmul_flops  # noqa: E402
 
 # Dense (no sparsity) tensor-core peaks in TFLOP/s from NVIDIA's H100 / H200 datasheets (SXM5 boards).
 PEAK_TFLOPS = {
@@ -92,6 +94,7 @@ def bench_one(preset: str, dtype: str, num_envs: int, obs_dim: int, action_dim: 
         times.append(time.perf_counter() - t)
     sec = float(np.median(times))
     flops = plan_matmul_flops(dims, settings)
+    traced = traced_matmul_flops(plan_all, params, obs, means, jax.random.key(2)) / num_envs
     plans_per_s = num_envs / sec
     device = jax.devices()[0].device_kind
     peak = PEAK_TFLOPS.get((device, dtype))
@@ -102,7 +105,8 @@ def bench_one(preset: str, dtype: str, num_envs: int, obs_dim: int, action_dim: 
         "horizon": settings.horizon, "compile_s": round(compile_s, 2), "call_s_median": sec,
         "call_s_all": [round(t, 6) for t in times], "plans_per_s": plans_per_s,
         "matmul_gflop_per_plan": flops["total"] / 1e9, "planning_gflop_per_plan": flops["planning"] / 1e9,
-        "xla_gflop_per_plan": _xla_flops(compiled) / num_envs / 1e9, "achieved_tflops": achieved,
+        "traced_matmul_gflop_per_plan": traced / 1e9,
+        "xla_gflop_per_plan_loop_bodies_once": _xla_flops(compiled) / num_envs / 1e9, "achieved_tflops": achieved,
         "peak_tflops": peak, "peak_fraction": (achieved / peak) if peak else None,
         "robots_at_10hz": plans_per_s / 10.0, "plan_batch": plan_batch,
     }
@@ -150,7 +154,8 @@ def main(argv=None) -> None:
     with open(os.path.join(args.out, f"tdmpc2_planner_{tag}.json"), "w") as f:
         json.dump({"meta": meta, "rows": rows}, f, indent=2)
     lines = [f"# TD-MPC2 planner throughput on {device} (jax {jax.__version__}, {meta['date']})", "",
-             "| preset | matmuls | envs | plans/s | GFLOP/plan (ours / XLA) | TFLOP/s | of peak | robots at 10 Hz |",
+             "| preset | matmuls | envs | plans/s | matmul GFLOP/plan (counted / traced) | TFLOP/s | of peak "
+             "| robots at 10 Hz |",
              "|---|---|---|---|---|---|---|---|"]
     for r in rows:
         if "error" in r:
@@ -158,7 +163,7 @@ def main(argv=None) -> None:
             continue
         frac = f"{r['peak_fraction']:.1%}" if r["peak_fraction"] is not None else "n/a"
         lines.append(f"| {r['preset']} | {r['plan_dtype']} | {r['num_envs']} | {r['plans_per_s']:,.0f} | "
-                     f"{r['matmul_gflop_per_plan']:.2f} / {r['xla_gflop_per_plan']:.2f} | "
+                     f"{r['matmul_gflop_per_plan']:.4g} / {r['traced_matmul_gflop_per_plan']:.4g} | "
                      f"{r['achieved_tflops']:.2f} | {frac} | {r['robots_at_10hz']:,.0f} |")
     with open(os.path.join(args.out, f"tdmpc2_planner_{tag}.md"), "w") as f:
         f.write("\n".join(lines) + "\n")

@@ -22,31 +22,34 @@ from jaxrl_ag.algos import list_algos
 from jaxrl_ag.algos.common import sharding
 
 HERE = os.path.dirname(__file__)
+# TD-MPC2 refuses devices > 1 (docs/algos/tdmpc2.md): its plans pick elites by rank, so a run whose
+# gradient sums are ordered otherwise does not stay within 1e-5 of the one-device run.
+ALGOS = [name for name in list_algos() if name != "tdmpc2"]
 
 
 @pytest.fixture(scope="module")
 def results():
     env = {**os.environ, "XLA_FLAGS": (os.environ.get("XLA_FLAGS", "") +
                                         " --xla_force_host_platform_device_count=8").strip()}
-    proc = subprocess.run([sys.executable, os.path.join(HERE, "sharded_runs.py"), *list_algos()],
+    proc = subprocess.run([sys.executable, os.path.join(HERE, "sharded_runs.py"), *ALGOS],
                           capture_output=True, text=True, timeout=1800, env=env, cwd=os.path.join(HERE, ".."))
     assert proc.returncode == 0, proc.stderr[-3000:]
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
-@pytest.mark.parametrize("algo", list_algos())
+@pytest.mark.parametrize("algo", ALGOS)
 def test_split_env_batch_equals_one_device(results, algo):
     r = results[algo]
     assert r["param_max_diff"] < 1e-5, r
     assert r["obs_sharding"] == "" or "batch" in r["obs_sharding"], r
 
 
-@pytest.mark.parametrize("algo", list_algos())
+@pytest.mark.parametrize("algo", ALGOS)
 def test_split_run_resumes_bit_for_bit(results, algo):
     assert results[algo]["resume_bit_identical"] and results[algo]["restored_sharding_kept"], results[algo]
 
 
-@pytest.mark.parametrize("algo", list_algos())
+@pytest.mark.parametrize("algo", ALGOS)
 def test_split_seeds_equal_one_device(results, algo):
     assert results[algo]["seeds_split_param_max_diff"] < 1e-5, results[algo]
 

@@ -254,6 +254,23 @@ def test_mppi_plans_for_a_batch_of_envs_and_bfloat16_matches_float32():
     assert float(np.median(d_action)) < 0.05, d_action
 
 
+@pytest.mark.parametrize("preset, obs_dim, episodic", [("tiny", 5, True), ("5M", 24, False)])
+def test_plan_flop_count_equals_the_traced_programs_matmuls(preset, obs_dim, episodic):
+    """`plan_matmul_flops` (the planner benchmark's FLOP count) against every matmul of the traced plan,
+    each scan body times its trip count. Tracing only: nothing is compiled."""
+    cfg = tdmpc2.Config(**{**tdmpc2.Config.PRESETS[preset], "episodic": episodic})
+    a_dim = 6
+    dims = cfg.model_dims(obs_dim, a_dim)
+    model, s = M.WorldModel(dims), cfg.mppi(a_dim, 0.99)
+    params = jax.eval_shape(model.init, jax.random.key(0))
+
+    def one_plan(params, obs, key):
+        return P.plan(P.latent_model(model, params), s, model.encode(params, obs), jnp.zeros((s.horizon, a_dim)), key)
+
+    traced = P.traced_matmul_flops(one_plan, params, jnp.zeros(obs_dim), jax.random.key(1))
+    assert traced == P.plan_matmul_flops(dims, s)["total"]
+
+
 # --- the losses against NumPy ---------------------------------------------------------------------------
 
 
@@ -395,12 +412,21 @@ def test_sampler_never_crosses_an_episode_boundary():
     ({"num_q": 1}, "num_q"),
     ({"encoder": "conv1d"}, "too short"),
     ({"total_steps": 3}, "too small"),
-    ({"devices": 2}, "sees 1 device"),
+    ({"devices": 2}, "sees 1 device"),  # more devices than this process has
     ({"lr": 0.0}, "lr must be > 0"),
 ])
 def test_bad_config_is_refused_before_compiling(overrides, needle):
     with pytest.raises(ValueError, match=needle):
         tdmpc2.Config(**{**TINY, "env": "cartpole-continuous", **overrides})
+
+
+def test_splitting_a_seed_across_devices_is_refused_with_the_alternative(monkeypatch):
+    from jaxrl_ag.algos.common import sharding
+
+    monkeypatch.setattr(sharding, "resolve_devices", lambda devices: 8 if devices == "all" else int(devices))
+    with pytest.raises(ValueError, match=r"devices=all: .* --shard seeds"):
+        tdmpc2.Config(**{**TINY, "devices": "all"})
+    assert tdmpc2.Config(**{**TINY, "devices": 1}).devices == 1
 
 
 def test_discount_from_episode_length_and_official_defaults():

@@ -11,6 +11,7 @@ from typing import Any, ClassVar
 import jax.numpy as jnp
 
 from jaxrl_ag.algos.common import config as C
+from jaxrl_ag.algos.common import sharding
 from jaxrl_ag.algos.tdmpc2.model import ModelDims, conv1d_output_length
 from jaxrl_ag.algos.tdmpc2.planner import MPPISettings
 from jaxrl_ag.core.spaces import Box
@@ -89,7 +90,7 @@ class Config:
     num_logs: int = 50
     eval_episodes: int = 10  # official eval_episodes
     progress: bool = False  # a progress bar through jax.debug.callback (leave off when vmapping seeds)
-    devices: int = 1  # split the env batch and each update's batch across devices (algos/common/sharding.py)
+    devices: int = 1  # must be 1: a seed's envs are not split across devices (split seeds: --shard seeds)
 
     PRESETS: ClassVar[dict[str, dict[str, Any]]] = {
         # The smallest run that exercises every piece (seeding, the pretraining burst, planning with the
@@ -101,13 +102,14 @@ class Config:
         # Official MODEL_SIZE 1 and 5 (common/__init__.py).
         "1M": {"enc_dim": 256, "mlp_dim": 384, "latent_dim": 128, "num_enc_layers": 2, "num_q": 2},
         "5M": {"enc_dim": 256, "mlp_dim": 512, "latent_dim": 512, "num_enc_layers": 2, "num_q": 5},
-        # A small model and planner for 2-core CPUs (ours): cartpole-continuous in about 4,000 env steps.
-        # Against the official values, a shorter value horizon (discount 0.95: 20 steps, where the episode
-        # rule gives 0.99 for 500-step episodes), faster target tracking (tau 0.05) and a larger learning
-        # rate (1e-3), so that the value function, from which a 3-step plan learns where the pole falls,
-        # settles within the run.
-        "cpu-small": {"enc_dim": 64, "mlp_dim": 64, "latent_dim": 32, "num_q": 2, "num_samples": 64,
-                      "num_elites": 8, "num_pi_trajs": 4, "iterations": 3, "batch_size": 64,
+        # A small model and planner for 2-core CPUs (ours): cartpole-continuous in 4,000 env steps. Against
+        # the official values: a 64-wide model, 128 samples (16 elites, 8 policy trajectories) per planning
+        # iteration, a shorter value horizon (discount 0.95: 20 steps, where the episode rule gives 0.99
+        # for 500-step episodes), faster target tracking (tau 0.05) and a larger learning rate (1e-3), so
+        # that the value function, from which a 3-step plan learns where the pole falls, settles within the
+        # run. Measured over 3 seeds in docs/algos/tdmpc2.md.
+        "cpu-small": {"enc_dim": 64, "mlp_dim": 64, "latent_dim": 32, "num_q": 2, "num_samples": 128,
+                      "num_elites": 16, "num_pi_trajs": 8, "batch_size": 64,
                       "seed_steps": 1000, "pretrain_updates": 500, "num_envs": 4, "utd_ratio": 0.5,
                       "total_steps": 4_000, "buffer_size": 4_000, "episodic": True, "num_logs": 8,
                       "discount": 0.95, "tau": 0.05, "lr": 1e-3, "eval_episodes": 8},
@@ -149,7 +151,9 @@ class Config:
         C.require(self.plan_batch >= 0, f"{name}.plan_batch must be >= 0, got {self.plan_batch}")
         C.require(self.plan_batch == 0 or self.num_envs % self.plan_batch == 0,
                   f"{name}.plan_batch ({self.plan_batch}) must divide num_envs ({self.num_envs})")
-        C.check_devices(self, "num_envs", "batch_size")
+        C.require(sharding.resolve_devices(self.devices) == 1,
+                  f"{name}.devices={self.devices}: TD-MPC2 runs each seed on one device (devices=1); split the "
+                  "seeds across devices instead (jaxrl-ag train ... --devices N --shard seeds)")
         upi = self.utd_ratio * self.num_envs
         C.require(abs(upi - round(upi)) < 1e-9 and round(upi) >= 1,
                   f"{name}: utd_ratio * num_envs = {upi:g} must be a whole number >= 1 (updates per vector step)")

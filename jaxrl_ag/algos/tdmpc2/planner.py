@@ -209,3 +209,32 @@ def _conv1d_flops(dims: Any) -> int:
         flops += 2 * length * k * ch_in * dims.num_channels
         ch_in = dims.num_channels
     return flops + 2 * length * ch_in * dims.latent_dim
+
+
+def traced_matmul_flops(fn: Callable[..., Any], *args: Any) -> int:
+    """Multiply-add FLOPs (2 per MAC) of every `dot_general` in the traced program of `fn(*args)`, with
+    each scan body counted `length` times: an independent count to hold `plan_matmul_flops` against
+    (XLA's `cost_analysis` counts a loop body once, whatever its trip count)."""
+
+    def count(jaxpr) -> int:
+        total = 0
+        for eqn in jaxpr.eqns:
+            name = eqn.primitive.name
+            if name == "dot_general":
+                (lc, rc), (lb, rb) = eqn.params["dimension_numbers"]
+                lhs, rhs = (v.aval.shape for v in eqn.invars)
+                contract = int(np.prod([lhs[i] for i in lc]))
+                batch = int(np.prod([lhs[i] for i in lb]))
+                free_l = int(np.prod([d for i, d in enumerate(lhs) if i not in lc and i not in lb]))
+                free_r = int(np.prod([d for i, d in enumerate(rhs) if i not in rc and i not in rb]))
+                total += 2 * batch * free_l * free_r * contract
+                continue
+            inner = [p for p in eqn.params.values() if hasattr(p, "eqns") or hasattr(p, "jaxpr")]
+            if name in ("while", "cond") and inner:
+                raise ValueError(f"{name} in the plan: its trip count is not static")
+            times = int(eqn.params.get("length", 1)) if name == "scan" else 1
+            for p in inner:
+                total += times * count(p.jaxpr if hasattr(p, "jaxpr") else p)
+        return total
+
+    return count(jax.make_jaxpr(fn)(*args).jaxpr)

@@ -27,7 +27,7 @@ import optax
 from flax import struct
 
 from jaxrl_ag.algos.common import config as C
-from jaxrl_ag.algos.common import optim, sharding
+from jaxrl_ag.algos.common import optim
 from jaxrl_ag.algos.common.evaluate import EvalResult, max_episode_steps
 from jaxrl_ag.algos.common.loop import Loop, episode_metrics, make_finish, make_train_fn
 from jaxrl_ag.algos.tdmpc2 import buffer as replay
@@ -173,7 +173,6 @@ def make_update(cfg: Config, s: _Setup, tx: optax.GradientTransformation, tx_pi:
     """`update(state, key, counts) -> (state, metrics)`: one gradient update of the world model, the policy
     prior and the target Qs from a batch drawn with `counts` (`buffer.start_index`)."""
     model, h = s.model, cfg.horizon
-    mesh = sharding.mesh(cfg.devices)
 
     def update(state: TrainState, key: jax.Array, counts: jax.Array):
         hp = state.hp
@@ -181,7 +180,6 @@ def make_update(cfg: Config, s: _Setup, tx: optax.GradientTransformation, tx_pi:
                           hp.entropy_coef, hp.prior_coef)
         k_batch, k_noise = jax.random.split(key)
         batch, _ = replay.sample(state.buffer, k_batch, cfg.batch_size, h, counts)
-        batch = sharding.split_batch(batch, mesh, cfg.batch_size, axis=1)  # time-major: B is axis 1
         noise = draw_noise(k_noise, model, h, cfg.batch_size)
         params = state.params
         world = {k: v for k, v in params.items() if k != "pi"}
@@ -222,11 +220,6 @@ def make_loop(cfg: Config) -> tuple[Loop, Any]:
     tx_pi = optim.clipped_adam(cfg.grad_clip_norm, eps=1e-5)  # official pi_optim eps
     upi, burst, seed_iters = cfg.updates_per_iter, s.pretrain_updates, s.seed_iters
     update = make_update(cfg, s, tx, tx_pi)
-    mesh = sharding.mesh(cfg.devices)
-
-    def split(tree):
-        """Constrain the env-batched leaves (env axis first) to be split across the devices."""
-        return sharding.split_batch(tree, mesh, n)
 
     def init(key: jax.Array, hp: HParams | None = None) -> TrainState:
         hp = cfg.hparams() if hp is None else hp
@@ -235,10 +228,9 @@ def make_loop(cfg: Config) -> tuple[Loop, Any]:
         world = {k: v for k, v in params.items() if k != "pi"}
         obs, env_state = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(k_env, n), s.env_params)
         buf = replay.init(n, cfg.capacity_per_env, s.obs_dim, s.action_dim)
-        buf, env_state, obs, plan_mean, ep_step = split((buf, env_state, obs, jnp.zeros((n, h, s.action_dim)),
-                                                         jnp.zeros((n,), jnp.int32)))
         return TrainState(params, params["qs"], tx.init(world), tx_pi.init(params["pi"]),
-                          jnp.ones((), jnp.float32), buf, env_state, obs, plan_mean, ep_step, key,
+                          jnp.ones((), jnp.float32), buf, env_state, obs,
+                          jnp.zeros((n, h, s.action_dim), jnp.float32), jnp.zeros((n,), jnp.int32), key,
                           jnp.zeros((), jnp.int32), hp)
 
     def iteration(state: TrainState, it: jax.Array):
@@ -256,11 +248,11 @@ def make_loop(cfg: Config) -> tuple[Loop, Any]:
         buf = replay.add(state.buffer, state.obs, action, ts.reward, ts.info["final_obs"], ts.terminated,
                          state.ep_step)
         done = ts.done
-        buf, env_state, obs, plan_mean, ep_step = split((
-            buf, ts.state, ts.obs, jnp.where(done[:, None, None], 0.0, plan_mean),
-            jnp.where(done, 0, state.ep_step + 1)))
-        state = state.replace(buffer=buf, env_state=env_state, obs=obs, key=key, plan_mean=plan_mean,
-                              ep_step=ep_step)
+        state = state.replace(
+            buffer=buf, env_state=ts.state, obs=ts.obs, key=key,
+            plan_mean=jnp.where(done[:, None, None], 0.0, plan_mean),
+            ep_step=jnp.where(done, 0, state.ep_step + 1),
+        )
 
         # The pretraining burst at the end of seeding, then upi updates per vector step (while_loop: the
         # count depends only on the unbatched `it`, so it stays one loop under a vmap over seeds).
