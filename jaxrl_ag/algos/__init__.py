@@ -66,3 +66,5 @@ register("dqn", "jaxrl_ag.algos.dqn", description="DQN with replay, target netwo
 register("pg", "jaxrl_ag.algos.reinforce",
          description="REINFORCE with a learned baseline (the cartpole seed's policy gradient)")
 register("ppo", "jaxrl_ag.algos.ppo", description="PPO: clipped surrogate, GAE")
+register("ddpg", "jaxrl_ag.algos.ddpg", config="DDPGConfig", description="DDPG: deterministic actor, Q critic")
+register("td3", "jaxrl_ag.algos.ddpg", config="TD3Config", description="TD3: twin critics, delayed actor, smoothing")

@@ -123,3 +123,64 @@ def gaussian_log_prob(mean: jax.Array, log_std: jax.Array, x: jax.Array) -> jax.
 
 def gaussian_entropy(log_std: jax.Array) -> jax.Array:
     return jnp.sum(log_std + 0.5 * jnp.log(2 * jnp.pi * jnp.e), axis=-1)
+
+
+def _symmetric_uniform(scale: float):
+    """Initialiser drawing from U[-scale, scale]."""
+
+    def init(key: jax.Array, shape: Sequence[int], dtype=jnp.float32) -> jax.Array:
+        return jax.random.uniform(key, shape, dtype, -scale, scale)
+
+    return init
+
+
+def _final_dense(features: int, scale: float) -> nn.Dense:
+    # Output layer of a DDPG actor or critic: weights and biases from U[-3e-3, 3e-3] (Lillicrap et al. 2016,
+    # "Continuous control with deep reinforcement learning", sec. 7), so the initial policy is near the
+    # centre of the action box and the initial Q near 0.
+    return nn.Dense(features, kernel_init=_symmetric_uniform(scale), bias_init=_symmetric_uniform(scale))
+
+
+class DeterministicActor(nn.Module):
+    """Deterministic policy for a box: obs (..., d) -> action (..., action_dim) in [-1, 1] (tanh).
+
+    The caller maps [-1, 1] to the env's [low, high] (`scale_action`)."""
+
+    action_dim: int
+    hidden: Sequence[int] = (256, 256)
+    act: str = "relu"
+    final_init: float = 3e-3
+
+    @nn.compact
+    def __call__(self, obs: jax.Array) -> jax.Array:
+        h = MLP(self.hidden, self.act)(obs)
+        return jnp.tanh(_final_dense(self.action_dim, self.final_init)(h))
+
+
+class ContinuousQNetwork(nn.Module):
+    """Q(s, a) for a continuous action: obs (..., d), action (..., k) -> (...).
+
+    With empty `obs_hidden` and `action_hidden` the input is concat(obs, action) (Fujimoto et al. 2018; CleanRL).
+    Otherwise obs and action first pass through their own layers, and the two branches are concatenated
+    ("merged") before `hidden`: the critic that starts as two networks merging in a later hidden layer.
+    `layer_norm` puts a LayerNorm before every hidden activation."""
+
+    hidden: Sequence[int] = (256, 256)
+    act: str = "relu"
+    obs_hidden: Sequence[int] = ()
+    action_hidden: Sequence[int] = ()
+    final_init: float = 3e-3
+    layer_norm: bool = False
+
+    @nn.compact
+    def __call__(self, obs: jax.Array, action: jax.Array) -> jax.Array:
+        s = MLP(self.obs_hidden, self.act, self.layer_norm)(obs)
+        a = MLP(self.action_hidden, self.act, self.layer_norm)(action)
+        h = MLP(self.hidden, self.act, self.layer_norm)(jnp.concatenate([s, a], axis=-1))
+        return jnp.squeeze(_final_dense(1, self.final_init)(h), -1)
+
+
+def scale_action(unit: jax.Array, low: np.ndarray, high: np.ndarray) -> jax.Array:
+    """Map an action in [-1, 1] (per axis) to the box [low, high]: low + (unit + 1) (high - low) / 2."""
+    low, high = jnp.asarray(low, jnp.float32), jnp.asarray(high, jnp.float32)
+    return low + (unit + 1.0) * (0.5 * (high - low))
