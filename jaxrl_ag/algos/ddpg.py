@@ -51,8 +51,8 @@ from jaxrl_ag.core.wrappers import AutoReset, EpisodeStats
 # Settings of CleanRL's MuJoCo runs (vwxyzjn/cleanrl: cleanrl/td3_continuous_action_jax.py and
 # ddpg_continuous_action_jax.py, their argparse defaults; both update the actor every 2nd critic step):
 # 256-256 ReLU networks, Adam 3e-4, batch 256, Gaussian exploration 0.1, tau 0.005, gamma 0.99, 1M replay,
-# 25k random steps, 1M env steps. One gradient step per env step there: here set num_envs and
-# updates_per_iter for the device (the ratio is updates_per_iter / num_envs).
+# 25k random steps, 1M env steps, one gradient step per env step (here 16 envs x 16 updates per vector
+# step; with more envs on an accelerator the ratio becomes updates_per_iter / num_envs).
 _MUJOCO = {
     "actor_hidden": (256, 256),
     "critic_hidden": (256, 256),
@@ -69,8 +69,11 @@ _MUJOCO = {
     "buffer_size": 1_000_000,
     "learning_starts": 25_000,
     "total_steps": 1_000_000,
+    "num_envs": 16,
+    "updates_per_iter": 16,
     "policy_delay": 2,
     "max_grad_norm": 0.0,
+    "lr_anneal": False,
     "obs_norm": False,
 }
 
@@ -104,6 +107,7 @@ _SEED_003 = {
     "policy_delay": 1,
     "target_noise": 0.0,
     "max_grad_norm": 0.0,
+    "lr_anneal": False,
     "obs_norm": False,
 }
 
@@ -143,7 +147,6 @@ class DDPGConfig:
     critic_obs_hidden: tuple[int, ...] = ()  # layers on the obs alone before the merge (empty: raw obs)
     critic_action_hidden: tuple[int, ...] = ()  # layers on the action alone before the merge
     activation: str = "relu"
-    critic_layer_norm: bool = False  # LayerNorm before each critic hidden activation (Ball et al. 2023, sec. 4.2)
     final_init: float = 3e-3  # output layers' weights and biases from U(-final_init, final_init)
     lr_anneal: bool = False  # both learning rates decay linearly to 0 over the run's updates
     max_grad_norm: float = 0.0  # clip gradients to this global norm; 0 = no clipping (DDPG and TD3 clip none)
@@ -291,7 +294,7 @@ class _Nets:
         self.num_critics = 2 if cfg.twin_critics else 1
         self.actor = DeterministicActor(action_dim, cfg.actor_hidden, cfg.activation, cfg.final_init)
         self.critic = ContinuousQNetwork(cfg.critic_hidden, cfg.activation, cfg.critic_obs_hidden,
-                                         cfg.critic_action_hidden, cfg.final_init, cfg.critic_layer_norm)
+                                         cfg.critic_action_hidden, cfg.final_init)
 
     def norm(self, stats: rs.RunningStats, obs: jax.Array) -> jax.Array:
         return rs.normalize(stats, obs, self.cfg.obs_clip) if self.cfg.obs_norm else obs

@@ -1,0 +1,268 @@
+"""DDPG and TD3: they learn cartpole-continuous, resume exactly, refuse bad configs, their critic target
+equals a NumPy transcription, and the Ornstein-Uhlenbeck exploration has its stationary variance and
+restarts with each episode. Budgets are CPU-sized; the full runs are in benchmarks/ddpg_cartpole.py."""
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxrl_ag
+from jaxrl_ag.algos import ddpg
+from jaxrl_ag.algos.common import checkpoint, noise
+from jaxrl_ag.algos.common import running_stats as rs
+from jaxrl_ag.algos.common.loop import COMPILER_OPTIONS
+from jaxrl_ag.algos.common.networks import scale_action
+from jaxrl_ag.cli import main
+
+# A short run: the defaults' networks and update rule, a third of their env steps.
+_SHORT = dict(total_steps=12_000, buffer_size=12_000, num_logs=6, eval_episodes=32)
+# A tiny run for the properties that do not need learning.
+_TINY = dict(total_steps=480, buffer_size=400, learning_starts=80, num_logs=4, eval_episodes=4,
+             actor_hidden=(16, 16), critic_hidden=(16, 16))
+
+
+def _call(fn, *args):
+    """fn(*args), compiled as runs.train compiles (LLVM -O1: a third of the compile time on the CPU)."""
+    return jax.jit(fn).lower(*args).compile(compiler_options=COMPILER_OPTIONS)(*args)
+
+
+def _train(cfg, seeds=2, key=0):
+    return _call(jax.vmap(ddpg.make_train(cfg)), jax.random.split(jax.random.key(key), seeds))
+
+
+@pytest.mark.parametrize("cls", [ddpg.DDPGConfig, ddpg.TD3Config])
+def test_learns_cartpole_continuous(cls):
+    cfg = cls(**_SHORT)
+    result = _train(cfg)
+    chex.assert_shape(result.eval.returns, (2, 32))
+    chex.assert_shape(result.metrics["episode_return"], (2, 6))
+    assert bool(jnp.all(jnp.isfinite(result.metrics["critic_loss"])))
+    # Random actions last ~22 steps; a third of the default budget must balance far longer on both seeds.
+    assert float(result.eval.returns.mean(1).min()) > 150.0, result.eval.returns.mean(1)
+
+
+def test_resume_from_checkpoint_is_bit_identical(tmp_path):
+    """TD3 with OU noise and observation normalisation, so every piece of the state is carried."""
+    cfg = ddpg.TD3Config(**_TINY, exploration="ou", obs_norm=True)
+    loop, _ = ddpg.make_loop(cfg)
+
+    def run(state, start, n):
+        return _call(lambda s: loop.run(s, start, n), state)
+
+    state0 = _call(loop.init, jax.random.key(3))
+    uncut, m_uncut = run(state0, 0, 4)
+    first, m1 = run(state0, 0, 2)
+    path = checkpoint.save(tmp_path / "ckpt", first)
+    resumed, m2 = run(checkpoint.restore(path, state0), 2, 2)
+    for a, b in zip(jax.tree.leaves(uncut), jax.tree.leaves(resumed), strict=True):
+        if jnp.issubdtype(a.dtype, jax.dtypes.prng_key):
+            a, b = jax.random.key_data(a), jax.random.key_data(b)
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    for k in m_uncut:
+        np.testing.assert_array_equal(np.asarray(m_uncut[k]), np.concatenate([m1[k], m2[k]]))
+    # The run did learn something in between (updates ran, statistics moved).
+    assert float(jnp.abs(uncut.params.obs_stats.mean).max()) > 0
+    assert not np.array_equal(np.asarray(jax.tree.leaves(uncut.critic_params)[0]),
+                              np.asarray(jax.tree.leaves(state0.critic_params)[0]))
+
+
+def test_zero_learning_rates_leave_parameters_unchanged_and_hparams_vmap():
+    cfg = ddpg.DDPGConfig(**_TINY)
+    loop, _ = ddpg.make_loop(cfg)
+    hp = jax.tree.map(lambda x: jnp.stack([x, x]), cfg.hparams())
+    hp = hp.replace(actor_lr=jnp.array([0.0, 1e-3]), critic_lr=jnp.array([0.0, 1e-3]))
+    keys = jnp.stack([jax.random.key(0), jax.random.key(0)])
+    result = _call(jax.vmap(ddpg.make_train(cfg)), keys, hp)
+    init = jax.vmap(loop.init)(keys, hp)
+    pairs = ((result.state.params.actor, init.params.actor), (result.state.critic_params, init.critic_params))
+    for got, start in pairs:
+        for a, b in zip(jax.tree.leaves(got), jax.tree.leaves(start), strict=True):
+            np.testing.assert_array_equal(np.asarray(a[0]), np.asarray(b[0]))
+            assert not np.array_equal(np.asarray(a[1]), np.asarray(b[1]))
+
+
+@pytest.mark.parametrize(
+    "argv, needle",
+    [
+        (["train", "cartpole-continuous", "td3", "--set", "bogus=1"], "no setting 'bogus'"),
+        (["train", "cartpole-continuous", "ddpg", "--set", "policy_delay=0"], "policy_delay must be > 0"),
+        (["train", "cartpole-continuous", "ddpg", "--set", "exploration=pink"], "exploration must be"),
+        (["train", "cartpole-continuous", "td3", "--preset", "nope"], "no preset 'nope'"),
+        (["train", "cartpole", "ddpg"], "continuous (Box) action space"),
+    ],
+)
+def test_cli_refuses_a_bad_config_in_one_line(argv, needle, capsys):
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert needle in err and len(err.splitlines()) == 1 and "Traceback" not in err, err
+
+
+@pytest.mark.parametrize(
+    "kw, message",
+    [
+        (dict(actor_lr=-1e-3), "actor_lr must be > 0"),
+        (dict(critic_lr=0.0), "critic_lr must be > 0"),
+        (dict(gamma=1.5), "gamma must be in"),
+        (dict(tau=0.0), "tau must be > 0"),
+        (dict(exploration_noise=-0.1), "exploration_noise must be >= 0"),
+        (dict(ou_dt=0.0), "ou_dt must be > 0"),
+        (dict(ou_theta=0.5, ou_dt=4.0), "ou_theta \\* ou_dt must be <= 1"),
+        (dict(policy_delay=0), "policy_delay must be > 0"),
+        (dict(updates_per_iter=0), "updates_per_iter must be > 0"),
+        (dict(num_envs=64, buffer_size=32, batch_size=16), "num_envs \\(64\\) is larger than the buffer"),
+        (dict(batch_size=512, buffer_size=256), "larger than the buffer"),
+        # 10,000 steps of 8 envs in 50 log intervals: 25 x 50 x 8 = 10,000 taken, all before learning_starts.
+        (dict(total_steps=10_000, num_envs=8, learning_starts=10_000), "leaves no update"),
+        (dict(total_steps=100, num_envs=8), "less than one log interval"),
+        (dict(max_resets=5), "max_resets must be in"),
+        (dict(actor_hidden=(64, 0)), "widths must be > 0"),
+        (dict(activation="sigmoid"), "unknown activation"),
+        (dict(env="cartpole"), "continuous \\(Box\\) action space"),
+    ],
+)
+def test_bad_config_is_refused_before_compiling(kw, message):
+    with pytest.raises(ValueError, match=message):
+        ddpg.DDPGConfig(**kw)
+
+
+def _mlp(layers, x):
+    """NumPy forward of our MLP (Dense + ReLU per layer): layers = [{'kernel', 'bias'}, ...]."""
+    for layer in layers:
+        x = np.maximum(x @ np.asarray(layer["kernel"], np.float64) + np.asarray(layer["bias"], np.float64), 0.0)
+    return x
+
+
+def _dense(layer, x):
+    return x @ np.asarray(layer["kernel"], np.float64) + np.asarray(layer["bias"], np.float64)
+
+
+def _layers(tree, name):
+    block = tree.get(name, {})
+    return [block[f"Dense_{i}"] for i in range(len(block))]
+
+
+def _np_actor(params, obs):
+    p = params["params"]
+    return np.tanh(_dense(p["Dense_0"], _mlp(_layers(p, "MLP_0"), obs)))
+
+
+def _np_critic(params, obs, action):
+    p = params["params"]  # MLP_0: obs branch, MLP_1: action branch, MLP_2: after the merge
+    h = np.concatenate([_mlp(_layers(p, "MLP_0"), obs), _mlp(_layers(p, "MLP_1"), action)], axis=-1)
+    return _dense(p["Dense_0"], _mlp(_layers(p, "MLP_2"), h))[..., 0]
+
+
+@pytest.mark.parametrize("twin", [False, True])
+def test_td_target_equals_a_numpy_transcription(twin):
+    """y = r + gamma (1 - terminated) min_i Q'_i(s', clip(pi'(s') + clip(0.6 eps, -0.5, 0.5), -1, 1))."""
+    cfg = ddpg.TD3Config(env="aircraft", twin_critics=twin, actor_hidden=(8, 8), critic_obs_hidden=(6,),
+                         critic_action_hidden=(5,), critic_hidden=(7,), final_init=0.5, total_steps=5_000)
+    nets = ddpg._Nets(cfg, 4)
+    batch, gamma, sigma, clip = 6, 0.97, 0.6, 0.5
+    terminated = jnp.array([0.0, 1.0, 0.0, 0.0, 1.0, 0.0])
+
+    def case(key):
+        k_a, k_c, k_obs, k_r, k_noise = jax.random.split(key, 5)
+        actor = nets.actor.init(k_a, jnp.zeros(22))
+        critics = jax.vmap(nets.critic.init, in_axes=(0, None, None))(
+            jax.random.split(k_c, nets.num_critics), jnp.zeros(22), jnp.zeros(4))
+        next_obs = jax.random.normal(k_obs, (batch, 22))
+        reward = jax.random.normal(k_r, (batch,))
+        y = ddpg.td_target(nets, actor, critics, next_obs, reward, terminated, jnp.float32(gamma), k_noise,
+                           jnp.float32(sigma), jnp.float32(clip))
+        return actor, critics, next_obs, reward, jax.random.normal(k_noise, (batch, 4)), y
+
+    actor, critics, next_obs, reward, eps, y = jax.device_get(_call(case, jax.random.key(7)))
+    chex.assert_shape(y, (batch,))
+
+    eps = np.asarray(eps, np.float64)  # the draw td_target makes from its key
+    smoothing = np.clip(sigma * eps, -clip, clip)
+    assert np.any(np.abs(sigma * eps) > clip)  # the clip is exercised
+    s2 = np.asarray(next_obs, np.float64)
+    a2 = np.clip(_np_actor(actor, s2) + smoothing, -1.0, 1.0)
+    qs = [_np_critic(jax.tree.map(lambda x, i=i: x[i], critics), s2, a2) for i in range(nets.num_critics)]
+    if twin:
+        assert np.abs(qs[0] - qs[1]).min() > 1e-4  # two different critics, so the min matters
+    want = np.asarray(reward, np.float64) + gamma * (1.0 - np.asarray(terminated)) * np.min(qs, axis=0)
+    np.testing.assert_allclose(np.asarray(y), want, rtol=1e-5, atol=1e-5)
+    # terminated rows carry the reward alone
+    np.testing.assert_array_equal(np.asarray(y)[[1, 4]], np.asarray(reward)[[1, 4]])
+
+
+def test_ou_noise_has_its_stationary_variance():
+    """x' = x - theta x dt + sigma sqrt(dt) eps is AR(1) with coefficient 1 - theta dt: stationary variance
+    sigma^2 / (theta (2 - theta dt)) = 0.1441 at Lillicrap's theta 0.15, sigma 0.2, dt 1 (the continuous
+    process's sigma^2 / (2 theta) = 0.1333 is 8% off, so the discrete form is what is checked)."""
+    theta, sigma, dt, n, steps = 0.15, 0.2, 1.0, 8192, 1100
+
+    def body(x, key):
+        x = noise.ou_step(x, key, theta, sigma, dt)
+        return x, x
+
+    _, xs = _call(lambda k: jax.lax.scan(body, jnp.zeros(n), jax.random.split(k, steps)), jax.random.key(0))
+    xs = np.asarray(xs[100:], np.float64)  # 100 steps of burn-in: 0.85^100 ~ 1e-7
+    want = noise.ou_stationary_variance(theta, sigma, dt)
+    assert want == pytest.approx(sigma**2 / (theta * (2 - theta * dt)))
+    assert xs.var() == pytest.approx(want, rel=0.015)
+    assert abs(xs.mean()) < 0.01
+    lag1 = np.mean(xs[1:] * xs[:-1]) / xs.var()
+    assert lag1 == pytest.approx(1 - theta * dt, abs=0.01)
+
+
+def test_ou_state_restarts_with_each_episode_and_s_prime_is_the_final_obs():
+    """Per env, the OU state is 0 exactly where that env's episode just ended, and nonzero elsewhere;
+    replayed terminal transitions hold the fallen state as s', not the reset one."""
+    cfg = ddpg.DDPGConfig(**{**_TINY, "learning_starts": 400}, num_envs=16, exploration="ou")
+    loop, _ = ddpg.make_loop(cfg)
+
+    def rollout(key):
+        def body(state, it):
+            state, _ = loop.iteration(state, it)
+            return state, (state.noise, state.env_state.episode_length)
+
+        return jax.lax.scan(body, loop.init(key), jnp.arange(25, dtype=jnp.int32))
+
+    state, (ou, length) = _call(rollout, jax.random.key(1))
+    chex.assert_shape(ou, (25, 16, 1))
+    fresh = np.asarray(length) == 0  # AutoReset(EpisodeStats(env)): a new episode has length 0
+    assert fresh.sum() > 5
+    np.testing.assert_array_equal(np.asarray(ou)[fresh], 0.0)
+    assert np.all(np.asarray(ou)[~fresh] != 0.0)
+
+    data = state.buffer.data
+    term = np.asarray(data.terminated[:400]) > 0
+    nxt = np.asarray(data.next_obs[:400])[term]
+    assert term.sum() > 5
+    assert np.all((np.abs(nxt[:, 2]) > 0.2094) | (np.abs(nxt[:, 0]) > 2.4))
+
+
+def test_actions_cover_the_box_and_act_normalises_like_the_learner():
+    low, high = np.array([300.0, 10.0, 50.0, 0.0]), np.array([1600.0, 35.0, 100.0, 1.0])
+    np.testing.assert_allclose(np.asarray(scale_action(jnp.array([-1.0, 1.0, 0.0, 1.0]), low, high)),
+                               [300.0, 35.0, 75.0, 1.0])
+    cfg = ddpg.DDPGConfig(env="greenhouse", obs_norm=True, total_steps=30_000, num_logs=2, buffer_size=1_000,
+                          final_init=1.0)  # a large output layer, so that what the actor sees shows
+    env, params = jaxrl_ag.make("greenhouse")
+    space = env.action_space(params)
+    chex.assert_trees_all_close(space.low, low)
+    nets = ddpg._Nets(cfg, 4)
+    act = ddpg.make_act(cfg)
+
+    def case(key):
+        actor = nets.actor.init(key, jnp.zeros(11))
+        obs = jax.random.normal(jax.random.fold_in(key, 1), (64, 11)) * 50.0 + 20.0
+        stats = rs.update(rs.update(rs.init((11,)), obs[:40]), obs[40:])
+        a = jax.vmap(act, in_axes=(None, 0, None))(ddpg.PolicyParams(actor, stats), obs, key)
+        want = scale_action(nets.actor.apply(actor, rs.normalize(stats, obs, cfg.obs_clip)), low, high)
+        raw = scale_action(nets.actor.apply(actor, obs), low, high)
+        return obs, stats, a, want, raw
+
+    obs, stats, a, want, raw = jax.device_get(_call(case, jax.random.key(0)))
+    np.testing.assert_allclose(stats.mean, obs.mean(0), rtol=1e-4, atol=1e-3)
+    np.testing.assert_allclose(stats.var, obs.var(0), rtol=1e-3)
+    chex.assert_shape(a, (64, 4))
+    np.testing.assert_allclose(a, want, rtol=1e-6)
+    assert np.abs(a - raw).max() > 1.0  # unnormalised observations would give other actions
+    assert np.all((np.asarray(a) >= low) & (np.asarray(a) <= high))
