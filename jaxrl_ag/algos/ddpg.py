@@ -40,7 +40,7 @@ import optax
 from flax import struct
 
 from jaxrl_ag.algos.common import config as C
-from jaxrl_ag.algos.common import noise, optim, replay
+from jaxrl_ag.algos.common import noise, optim, replay, sharding
 from jaxrl_ag.algos.common import running_stats as rs
 from jaxrl_ag.algos.common.loop import Loop, episode_metrics, make_finish, make_train_fn
 from jaxrl_ag.algos.common.networks import ContinuousQNetwork, DeterministicActor, activation, scale_action
@@ -112,50 +112,62 @@ _SEED_003 = {
 }
 
 
+# `tiny`: the smallest run that exercises every piece (random steps, updates with an actor step in each
+# vector step also for TD3's policy_delay 2, evaluation), seconds on a CPU.
+_TINY = {"num_envs": 2, "total_steps": 200, "learning_starts": 20, "buffer_size": 200, "batch_size": 8,
+         "updates_per_iter": 2, "num_logs": 2, "eval_episodes": 2}
+
+
 @dataclass(frozen=True)
 class DDPGConfig:
-    """DDPG settings. Defaults are for CartPole-v1 with a continuous force (`cartpole-continuous`) on a
-    2-core CPU, chosen by `benchmarks/ddpg_cartpole.py` (see docs/algos/ddpg.md): small 64-64 networks, few
-    envs and two updates per vector step, since wall-clock there follows the number of sequential gradient
-    steps. The algorithmic constants are Lillicrap et al.'s / CleanRL's: tau 0.005 (CleanRL), final layers
-    U(+-3e-3) (Lillicrap sec. 7), no gradient clipping, one critic, actor updated every critic step."""
+    """DDPG settings. The defaults are for `cartpole-continuous` (CartPole-v1 with a continuous force) on a
+    2-core CPU: rejax's published TD3 config for gymnax's Pendulum-v1 (keraJLi/rejax
+    `configs/gymnax/pendulum.yaml`: 64-64 networks, Adam 1e-3, batch 100, a 10,000-transition replay, 1,000
+    random steps, Gaussian exploration 0.3, Polyak 0.95 (tau 0.05), observation normalisation, one critic
+    update per env step), as 16 envs x 16 updates per vector step, and 40,000 env steps. For DDPG (not TD3)
+    tau 0.02 and learning rates decaying to 0, which over 16 seeds left 14 final policies at 500 against 9
+    with tau 0.05 and constant rates (docs/algos/ddpg.md). Lillicrap et al.'s output-layer init U(+-3e-3)
+    (sec. 7), ReLU, no gradient clipping, one critic, the actor updated at every critic update."""
 
-    PRESETS: ClassVar[dict[str, dict[str, Any]]] = {"seed-003": _SEED_003, "mujoco": _MUJOCO}
+    PRESETS: ClassVar[dict[str, dict[str, Any]]] = {"tiny": _TINY, "seed-003": _SEED_003, "mujoco": _MUJOCO}
 
     env: str = "cartpole-continuous"
     env_params: dict[str, Any] = field(default_factory=dict)
-    num_envs: int = 4
+    # 16 envs share each vector step's fixed cost (1.4 against 2.0 ms per update at 4 envs, 2-core CPU).
+    num_envs: int = 16
     total_steps: int = 40_000
-    buffer_size: int = 40_000
-    batch_size: int = 128
-    learning_starts: int = 1_000  # env steps of uniform random actions before the first update
-    updates_per_iter: int = 2  # critic updates per vector-env step (of num_envs transitions)
-    actor_lr: float = 1e-3
+    buffer_size: int = 10_000  # rejax (Pendulum): 10,000 recent transitions
+    batch_size: int = 100  # rejax (Pendulum) and Fujimoto et al. 2018, sec. 6.1
+    learning_starts: int = 1_000  # env steps of uniform random actions before the first update (rejax)
+    updates_per_iter: int = 16  # critic updates per vector-env step: one per transition, as rejax and TD3
+    actor_lr: float = 1e-3  # rejax (Pendulum) and Fujimoto et al. 2018, sec. 6.1
     critic_lr: float = 1e-3
     gamma: float = 0.99
-    tau: float = 0.005  # target <- tau * online + (1 - tau) * target, at every actor update
+    tau: float = 0.02  # target <- tau * online + (1 - tau) * target, at every actor update (TD3: 0.05)
     exploration: str = "gaussian"  # "gaussian" or "ou" (Ornstein-Uhlenbeck)
-    exploration_noise: float = 0.1  # Gaussian std, or OU sigma, in units of half the action range
+    exploration_noise: float = 0.3  # Gaussian std, or OU sigma, in units of half the action range (rejax)
     ou_theta: float = 0.15  # OU mean reversion per unit time (Lillicrap et al. 2016, sec. 7)
     ou_dt: float = 1.0  # OU time step per env step (Lillicrap's form x += theta (mu - x) + sigma eps)
     twin_critics: bool = False  # TD3: two critics, target = min of the target critics
     policy_delay: int = 1  # critic updates per actor (and target) update; TD3: 2
     target_noise: float = 0.0  # TD3 target policy smoothing std (units of half the range); 0 = off
     target_noise_clip: float = 0.5  # the smoothing noise is clipped to +-this
-    actor_hidden: tuple[int, ...] = (64, 64)
+    actor_hidden: tuple[int, ...] = (64, 64)  # rejax's default widths
     critic_hidden: tuple[int, ...] = (64, 64)  # layers on concat(obs branch, action branch)
     critic_obs_hidden: tuple[int, ...] = ()  # layers on the obs alone before the merge (empty: raw obs)
     critic_action_hidden: tuple[int, ...] = ()  # layers on the action alone before the merge
-    activation: str = "relu"
+    activation: str = "relu"  # Fujimoto et al. 2018 and CleanRL (rejax uses swish)
+    critic_layer_norm: bool = False  # LayerNorm before each critic hidden activation (Ball et al. 2023)
     final_init: float = 3e-3  # output layers' weights and biases from U(-final_init, final_init)
-    lr_anneal: bool = False  # both learning rates decay linearly to 0 over the run's updates
+    lr_anneal: bool = True  # both learning rates decay linearly to 0 over the run's updates (TD3: off)
     max_grad_norm: float = 0.0  # clip gradients to this global norm; 0 = no clipping (DDPG and TD3 clip none)
-    obs_norm: bool = False  # running mean/var normalisation of observations
+    obs_norm: bool = True  # running mean/var normalisation of observations (rejax: normalize_observations)
     obs_clip: float = 10.0  # normalised observations are clipped to +-obs_clip
     max_resets: int = 0  # > 0: BatchAutoReset computing at most this many env resets per step
     num_logs: int = 50  # metric points along the run
     eval_episodes: int = 128  # deterministic-policy episodes at the end of training
     progress: bool = False  # a progress bar through jax.debug.callback (leave off when vmapping seeds)
+    devices: int = 1  # split the env batch and each update's batch across devices (algos/common/sharding.py)
 
     _name: ClassVar[str] = "DDPG"
 
@@ -180,17 +192,20 @@ class DDPGConfig:
         C.require(self.learning_starts >= 0, f"{name}.learning_starts must be >= 0, got {self.learning_starts}")
         C.require(self.batch_size <= self.buffer_size,
                   f"{name}.batch_size ({self.batch_size}) is larger than the buffer ({self.buffer_size})")
+        C.check_devices(self, "num_envs", "batch_size")
         C.require(self.num_envs <= self.buffer_size,
-                  f"{name}.num_envs ({self.num_envs}) is larger than the buffer ({self.buffer_size}): one "
-                  "vector step would overwrite itself")
+                  f"{name}.num_envs ({self.num_envs}) exceeds buffer_size ({self.buffer_size}): one write "
+                  "would hit a ring slot twice")
         C.require(0 <= self.max_resets <= self.num_envs,
                   f"{name}.max_resets must be in 0..num_envs={self.num_envs}, got {self.max_resets}")
         C.require(self.num_iters >= 1, f"total_steps={self.total_steps} is less than one log interval of "
                   f"num_envs x num_logs = {self.num_envs * self.num_logs}")
-        C.require(self.start_iter < self.num_iters,
+        C.require(self.first_update_iter < self.num_iters,
                   f"learning_starts={self.learning_starts} leaves no update: the run takes {self.env_steps} env "
                   f"steps (total_steps rounded down to whole log intervals of num_envs x num_logs = "
                   f"{self.num_envs * self.num_logs})")
+        C.require(self.batch_size <= self.env_steps,
+                  f"batch_size ({self.batch_size}) exceeds the {self.env_steps} env steps of the run")
         env, params = C.make_env_for(self, self._name, discrete=False)
         space = env.action_space(params)
         C.require(space.bounded, f"{self._name} needs a bounded action box; {self.env!r} has {space!r}")
@@ -209,8 +224,8 @@ class DDPGConfig:
         return self.num_iters * self.num_envs
 
     @property
-    def start_iter(self) -> int:
-        """The first vector-env step followed by updates."""
+    def first_update_iter(self) -> int:
+        """The first iteration (vector-env step) followed by updates."""
         return -(-self.learning_starts // self.num_envs)
 
     def hparams(self) -> HParams:
@@ -223,10 +238,13 @@ class DDPGConfig:
 class TD3Config(DDPGConfig):
     """TD3 (Fujimoto et al. 2018, Algorithm 1): DDPG with twin critics and the min target, the actor and the
     targets updated every second critic update, and target policy smoothing with noise 0.2 clipped to 0.5
-    (sec. 5.3 / 6.1 of the paper). Other defaults are DDPGConfig's, for cartpole-continuous on a CPU."""
+    (sec. 5.3 / 6.1 of the paper). The other defaults are DDPGConfig's, rejax's Pendulum TD3 as it is:
+    tau 0.05 and constant learning rates (15 of 16 seeds at >= 475 with them, docs/algos/ddpg.md)."""
 
-    PRESETS: ClassVar[dict[str, dict[str, Any]]] = {"mujoco": _MUJOCO}
+    PRESETS: ClassVar[dict[str, dict[str, Any]]] = {"tiny": _TINY, "mujoco": _MUJOCO}
 
+    tau: float = 0.05  # rejax (Pendulum): polyak 0.95
+    lr_anneal: bool = False
     twin_critics: bool = True
     policy_delay: int = 2
     target_noise: float = 0.2
@@ -294,7 +312,7 @@ class _Nets:
         self.num_critics = 2 if cfg.twin_critics else 1
         self.actor = DeterministicActor(action_dim, cfg.actor_hidden, cfg.activation, cfg.final_init)
         self.critic = ContinuousQNetwork(cfg.critic_hidden, cfg.activation, cfg.critic_obs_hidden,
-                                         cfg.critic_action_hidden, cfg.final_init)
+                                         cfg.critic_action_hidden, cfg.final_init, cfg.critic_layer_norm)
 
     def norm(self, stats: rs.RunningStats, obs: jax.Array) -> jax.Array:
         return rs.normalize(stats, obs, self.cfg.obs_clip) if self.cfg.obs_norm else obs
@@ -352,15 +370,20 @@ def make_loop(cfg: DDPGConfig) -> tuple[Loop, Any]:
         batch_env = BatchAutoReset(EpisodeStats(base_env), n, cfg.max_resets)
         v_reset, v_step = batch_env.reset, batch_env.step
     else:
-        env = AutoReset(EpisodeStats(base_env))
+        env = EpisodeStats(AutoReset(base_env))
         v_reset = jax.vmap(env.reset, in_axes=(0, None))
         v_step = jax.vmap(env.step, in_axes=(0, 0, 0, None))
     obs_shape = base_env.observation_space(env_params).shape
     action_dim = space.shape[0]
     nets = _Nets(cfg, action_dim)
     tx = _adam(cfg)
-    start_iter, upi, delay = cfg.start_iter, cfg.updates_per_iter, cfg.policy_delay
+    start_iter, upi, delay = cfg.first_update_iter, cfg.updates_per_iter, cfg.policy_delay
     total_updates = (cfg.num_iters - start_iter) * upi
+    # With fewer critic updates per vector step than policy_delay, some vector steps make no actor update;
+    # their actor_loss is then -Q1(s, pi(s)) evaluated on the sampled batch, so that every learning vector
+    # step reports one (a mean over zeros would halve it).
+    eval_actor_loss = upi < delay
+    mesh = sharding.mesh(cfg.devices)
 
     def init(key: jax.Array, hp: HParams | None = None) -> TrainState:
         hp = cfg.hparams() if hp is None else hp
@@ -370,12 +393,13 @@ def make_loop(cfg: DDPGConfig) -> tuple[Loop, Any]:
         critic = jax.vmap(nets.critic.init, in_axes=(0, None, None))(
             jax.random.split(k_critic, nets.num_critics), dummy_obs, dummy_action)
         obs, env_state = v_reset(jax.random.split(k_env, n), env_params)
+        obs, env_state, ou_state = sharding.split_batch((obs, env_state, jnp.zeros((n, action_dim))), mesh, n)
         example = Transition(dummy_obs, dummy_action, jnp.zeros(()), dummy_obs, jnp.zeros(()))
         return TrainState(
             params=PolicyParams(actor, rs.init(obs_shape)), critic_params=critic, target_actor=actor,
             target_critic=critic, actor_opt=tx.init(actor), critic_opt=tx.init(critic),
             buffer=replay.init(example, cfg.buffer_size), env_state=env_state, obs=obs,
-            noise=jnp.zeros((n, action_dim)), key=key, hp=hp)
+            noise=ou_state, key=key, hp=hp)
 
     def critic_loss(critic_params, obs, action, target):
         q = nets.q(critic_params, obs, action)  # (num_critics, B)
@@ -391,7 +415,7 @@ def make_loop(cfg: DDPGConfig) -> tuple[Loop, Any]:
         k_sample, k_smooth = jax.random.split(key)
         hp, stats = state.hp, state.params.obs_stats
         lr_scale = 1.0 - g.astype(jnp.float32) / total_updates if cfg.lr_anneal else 1.0
-        batch = replay.sample(state.buffer, k_sample, cfg.batch_size)
+        batch = sharding.split_batch(replay.sample(state.buffer, k_sample, cfg.batch_size), mesh, cfg.batch_size)
         obs, next_obs = nets.norm(stats, batch.obs), nets.norm(stats, batch.next_obs)
         target = td_target(nets, state.target_actor, state.target_critic, next_obs, batch.reward, batch.terminated,
                            hp.gamma, k_smooth, hp.target_noise, hp.target_noise_clip)
@@ -409,11 +433,16 @@ def make_loop(cfg: DDPGConfig) -> tuple[Loop, Any]:
                 target_critic=optax.incremental_update(state.critic_params, state.target_critic, hp.tau),
             ), a_loss
 
+        def no_actor_step(state):
+            if eval_actor_loss:
+                return state, actor_loss(state.params.actor, state.critic_params, obs)
+            return state, jnp.zeros(())
+
         if delay == 1:
             (state, a_loss), did = actor_step(state), jnp.ones(())
         else:
             did = ((g + 1) % delay == 0).astype(jnp.float32)
-            state, a_loss = jax.lax.cond(did > 0, actor_step, lambda s: (s, jnp.zeros(())), state)
+            state, a_loss = jax.lax.cond(did > 0, actor_step, no_actor_step, state)
         return state, (c_loss, a_loss, did, q_mean)
 
     def explore(state: TrainState, policy: jax.Array, key: jax.Array) -> tuple[jax.Array, jax.Array]:
@@ -438,20 +467,28 @@ def make_loop(cfg: DDPGConfig) -> tuple[Loop, Any]:
         transitions = Transition(state.obs, action, ts.reward, ts.info["final_obs"],
                                  ts.terminated.astype(jnp.float32))
         ou_state = jnp.where(ts.done[:, None], 0.0, ou_state)  # a new episode starts from x = 0
-        state = state.replace(params=params, buffer=replay.add(state.buffer, transitions), env_state=ts.state,
-                              obs=ts.obs, noise=ou_state, key=key)
+        env_state, obs, ou_state = sharding.split_batch((ts.state, ts.obs, ou_state), mesh, n)
+        state = state.replace(params=params, buffer=replay.add(state.buffer, transitions), env_state=env_state,
+                              obs=obs, noise=ou_state, key=key)
 
         def learn(state):
             g = (it - start_iter) * upi + jnp.arange(upi, dtype=jnp.int32)
             state, (c_loss, a_loss, did, q) = jax.lax.scan(update, state, (jax.random.split(k_upd, upi), g))
-            # mean over the actor updates made (none in some vector steps when upi < policy_delay)
-            return state, c_loss.mean(), jnp.sum(a_loss) / jnp.maximum(jnp.sum(did), 1.0), q.mean()
+            a_loss = a_loss.mean() if eval_actor_loss else jnp.sum(a_loss) / jnp.sum(did)  # >= 1 actor step
+            return state, c_loss.mean(), a_loss, q.mean()
 
         def wait(state):
             return state, jnp.zeros(()), jnp.zeros(()), jnp.zeros(())
 
-        state, c_loss, a_loss, q_mean = jax.lax.cond(it >= start_iter, learn, wait, state)
-        metrics = {**episode_metrics(ts.info), "critic_loss": c_loss, "actor_loss": a_loss, "q_mean": q_mean}
+        learning = it >= start_iter
+        state, c_loss, a_loss, q_mean = jax.lax.cond(learning, learn, wait, state)
+        metrics = {  # losses and q_mean per log interval average over its update iterations only
+            **episode_metrics(ts.info),
+            "critic_loss_sum": c_loss,
+            "actor_loss_sum": a_loss,
+            "q_mean_sum": q_mean,
+            "update_iters": learning.astype(jnp.int32),
+        }
         return state, metrics
 
     act = make_act(cfg)
