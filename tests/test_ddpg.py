@@ -120,7 +120,7 @@ def test_cli_refuses_a_bad_config_in_one_line(argv, needle, capsys):
         (dict(total_steps=10_399, num_envs=8, learning_starts=10_200), "leaves no update"),
         (dict(total_steps=100, num_envs=8), "less than one log interval"),
         (dict(total_steps=400, num_logs=4, num_envs=4, learning_starts=0, batch_size=512), "exceeds the 400"),
-        (dict(max_resets=5), "max_resets must be in"),
+        (dict(max_resets=17), "max_resets must be in"),
         (dict(actor_hidden=(64, 0)), "widths must be > 0"),
         (dict(activation="sigmoid"), "unknown activation"),
         (dict(devices=2), "this process sees 1 device"),
