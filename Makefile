@@ -31,10 +31,10 @@ demo: $(VENV)/.stamp-demo
 # The suite CI runs; `test-all` adds the tests marked slow (MJX reference agreement over thousands of states,
 # every MJX env through the command line), which compile for minutes each on a 2-core CPU.
 test: $(VENV)/.stamp-dev
-	$(PY) -m pytest -q -n $(JOBS) -m "not slow" tests
+	$(PY) -m pytest -q -n $(JOBS) --dist loadgroup -m "not slow" tests
 
 test-all: $(VENV)/.stamp-dev
-	$(PY) -m pytest -q -n $(JOBS) tests
+	$(PY) -m pytest -q -n $(JOBS) --dist loadgroup tests
 
 lint: $(VENV)/.stamp-dev
 	$(PY) -m ruff check jaxrl_ag tests benchmarks

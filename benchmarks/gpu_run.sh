@@ -136,6 +136,14 @@ walker-training() {  # ours TD3 and DDPG on walker, rejax TD3 and brax SAC on br
   step ${WALKER_LIMIT:-590} python3 benchmarks/walker_training.py --out "$RES" --budget-s ${WALKER_BUDGET:-60} \
     ${WALKER_ARGS:-}
 }
+tdmpc2-planner() {  # TD-MPC2's MPPI plans/s at 1, 256, 4,096 envs for the 1M and 5M models, bf16 and TF32
+  step ${PLANNER_LIMIT:-220} python3 benchmarks/tdmpc2_planner.py --presets ${PLANNER_PRESETS:-1M,5M} \
+    --dtypes ${PLANNER_DTYPES:-bfloat16,float32} --envs ${PLANNER_ENVS:-1,256,4096} --repeats 5 --out "$RES"
+}
+tdmpc2-dmc() {  # TD-MPC2 on the Control Suite tasks at 100k agent steps, 3 seeds, beside the official CSVs
+  step ${DMC_LIMIT:-590} python3 benchmarks/tdmpc2_dmc.py --envs ${DMC_ENVS:-pendulum-swingup,cartpole-swingup,walker-walk} \
+    --seeds 3 --time-limit-s $(( ${DMC_LIMIT:-590} - 20 )) --out "$RES/tdmpc2_dmc" ${DMC_ARGS:-}
+}
 tests() { step 150 python3 -m pytest -q -p no:cacheprovider tests/test_env_contract.py tests/test_rng.py; }
 {
   nvidia-smi -L

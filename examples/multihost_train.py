@@ -52,10 +52,12 @@ def main(argv: list[str] | None = None) -> int:
     cfg = ppo.Config(env=args.env, devices=n, **over)
     result = jax.jit(ppo.make_train(cfg))(jax.random.key(args.seed))
     returns = multihost_utils.process_allgather(result.eval.returns, tiled=True)
+    # Parameters are replicated: every process holds all of them. Their L1 norm identifies the run.
+    params_l1 = sum(float(jax.numpy.abs(x).sum()) for x in jax.tree.leaves(result.state.params))
     if jax.process_index() == 0:
         print(json.dumps({"processes": jax.process_count(), "devices": n, "local_devices": jax.local_device_count(),
                           "num_envs": cfg.num_envs, "env_steps": cfg.env_steps,
-                          "eval_return_mean": float(returns.mean())}))
+                          "eval_return_mean": float(returns.mean()), "params_l1": params_l1}))
     return 0
 
 

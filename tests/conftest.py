@@ -20,3 +20,16 @@ _CACHE = os.environ.get("JAXRL_AG_TEST_CACHE",
 if _CACHE:
     jax.config.update("jax_compilation_cache_dir", os.path.abspath(_CACHE))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+
+
+def pytest_collection_modifyitems(config, items):
+    """Keep the tests that share a module-scoped fixture on one xdist worker (`--dist loadgroup`), so that
+    an expensive fixture (a learning run, a subprocess with 8 devices) is built once, not once a worker."""
+    import pytest
+
+    for item in items:
+        defs = getattr(item, "_fixtureinfo", None)
+        if defs is None:
+            continue
+        if any(d and d[-1].scope == "module" for d in defs.name2fixturedefs.values()):
+            item.add_marker(pytest.mark.xdist_group(item.module.__name__))

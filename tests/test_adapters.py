@@ -713,6 +713,7 @@ def test_brax_training_wrappers_drive_the_adapter():
     np.testing.assert_array_equal(obs[rows, cols], reset_obs[cols])
 
 
+@pytest.mark.slow  # brax's PPO compiles for a minute on 2 cores; the rejax and Gymnasium adapters run in make test
 def test_brax_ppo_trains_on_brax_adapter():
     pytest.importorskip("brax")
     from brax.training.agents.ppo import train as ppo

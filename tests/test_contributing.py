@@ -100,7 +100,13 @@ def test_every_env_trains_resumes_evaluates_and_runs_its_baselines(name, env_par
         assert REQUIRED | figures <= set(out), (runnable[0], sorted(REQUIRED | figures - set(out)))
 
 
-@pytest.mark.parametrize("name", list_algos())
+# TD-MPC2 compiles its planner, model and losses for minutes on 2 cores (tests/test_tdmpc2.py resumes it
+# bit for bit); DDPG is TD3's module with other flags. Both run here with `make test-all`.
+SLOW_ALGOS = {"tdmpc2", "ddpg"}
+ALGO_CASES = [pytest.param(n, marks=[pytest.mark.slow] if n in SLOW_ALGOS else []) for n in list_algos()]
+
+
+@pytest.mark.parametrize("name", ALGO_CASES)
 def test_every_algorithm_trains_resumes_and_evaluates(name, tmp_path, capsys):
     spec = get_algo(name)
     try:  # an algorithm for any action space, or a discrete- or a continuous-only one

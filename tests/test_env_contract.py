@@ -17,8 +17,9 @@ OWN_CONTRACT_TESTS = {"pendulum-swingup", "cartpole-swingup", "walker-walk"}
 # keeps them so, and CI has no time for the same contract twice.
 PRESETS = {"croprow-57.5m": "croprow", "croprow-gt-57.5m": "croprow-gt"}
 # The walker compiles for minutes per MJX program on a 2-core CPU: its contract runs with `make test-all`
-# (tests/test_walker.py checks its episodes against Gymnasium's there too).
-SLOW = {"walker"}
+# (tests/test_walker.py checks its episodes against Gymnasium's there too). The crop row's ground-truth
+# variant is the LiDAR one's class and physics with another observation: `make test` keeps the LiDAR one.
+SLOW = {"walker", "croprow-gt"}
 ENVS = [pytest.param(name, marks=pytest.mark.slow) if name in SLOW else name
         for name in jaxrl_ag.list_envs() if name not in PRESETS and name not in OWN_CONTRACT_TESTS]
 

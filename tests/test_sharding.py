@@ -24,32 +24,59 @@ from jaxrl_ag.algos.common import sharding
 HERE = os.path.dirname(__file__)
 # TD-MPC2 refuses devices > 1 (docs/algos/tdmpc2.md): its plans pick elites by rank, so a run whose
 # gradient sums are ordered otherwise does not stay within 1e-5 of the one-device run.
-ALGOS = [name for name in list_algos() if name != "tdmpc2"]
+# TD3's twin critics stop in an all-reduce when split (DDPGConfig refuses devices > 1 with them).
+ALGOS = [name for name in list_algos() if name not in ("tdmpc2", "td3")]
 
 
-@pytest.fixture(scope="module")
-def results():
-    env = {**os.environ, "XLA_FLAGS": (os.environ.get("XLA_FLAGS", "") +
-                                        " --xla_force_host_platform_device_count=8").strip()}
-    proc = subprocess.run([sys.executable, os.path.join(HERE, "sharded_runs.py"), *ALGOS],
+# PPO in `make test`; the others share its sharding code and run with `make test-all` (the 8-device CPU
+# process compiles each algorithm's programs three times: minutes on 2 cores).
+# Each 8-device process is built once: all of this file on one xdist worker (`--dist loadgroup`).
+pytestmark = pytest.mark.xdist_group("sharding")
+
+FAST = [name for name in ("ppo",) if name in ALGOS]
+CASES = [pytest.param(a, marks=[] if a in FAST else [pytest.mark.slow]) for a in ALGOS]
+
+
+def _sharded_runs(algos: list[str]) -> dict:
+    # The 8 devices are threads of one process; on a loaded 2-core machine one of them can reach an
+    # all-reduce more than XLA's default 40 s after the others, which aborts the process.
+    flags = ("--xla_force_host_platform_device_count=8 --xla_cpu_collective_call_terminate_timeout_seconds=900 "
+             "--xla_cpu_collective_timeout_seconds=900")
+    env = {**os.environ, "XLA_FLAGS": (os.environ.get("XLA_FLAGS", "") + " " + flags).strip()}
+    proc = subprocess.run([sys.executable, os.path.join(HERE, "sharded_runs.py"), *algos],
                           capture_output=True, text=True, timeout=1800, env=env, cwd=os.path.join(HERE, ".."))
     assert proc.returncode == 0, proc.stderr[-3000:]
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
-@pytest.mark.parametrize("algo", ALGOS)
+@pytest.fixture(scope="module")
+def fast_results():
+    return _sharded_runs(FAST)
+
+
+@pytest.fixture(scope="module")
+def slow_results():
+    return _sharded_runs([a for a in ALGOS if a not in FAST])
+
+
+@pytest.fixture
+def results(request, algo):
+    return request.getfixturevalue("fast_results" if algo in FAST else "slow_results")
+
+
+@pytest.mark.parametrize("algo", CASES)
 def test_split_env_batch_equals_one_device(results, algo):
     r = results[algo]
     assert r["param_max_diff"] < 1e-5, r
     assert r["obs_sharding"] == "" or "batch" in r["obs_sharding"], r
 
 
-@pytest.mark.parametrize("algo", ALGOS)
+@pytest.mark.parametrize("algo", CASES)
 def test_split_run_resumes_bit_for_bit(results, algo):
     assert results[algo]["resume_bit_identical"] and results[algo]["restored_sharding_kept"], results[algo]
 
 
-@pytest.mark.parametrize("algo", ALGOS)
+@pytest.mark.parametrize("algo", CASES)
 def test_split_seeds_equal_one_device(results, algo):
     assert results[algo]["seeds_split_param_max_diff"] < 1e-5, results[algo]
 

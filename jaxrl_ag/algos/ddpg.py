@@ -124,7 +124,7 @@ class DDPGConfig:
     2-core CPU: rejax's published TD3 config for gymnax's Pendulum-v1 (keraJLi/rejax
     `configs/gymnax/pendulum.yaml`: 64-64 networks, Adam 1e-3, batch 100, a 10,000-transition replay, 1,000
     random steps, Gaussian exploration 0.3, Polyak 0.95 (tau 0.05), observation normalisation, one critic
-    update per env step), as 16 envs x 16 updates per vector step, and 40,000 env steps. For DDPG (not TD3)
+    update per env step), as 16 envs x 16 updates per vector step, and 100,000 env steps. For DDPG (not TD3)
     tau 0.02 and learning rates decaying to 0, which over 16 seeds left 14 final policies at 500 against 9
     with tau 0.05 and constant rates (docs/algos/ddpg.md). Lillicrap et al.'s output-layer init U(+-3e-3)
     (sec. 7), ReLU, no gradient clipping, one critic, the actor updated at every critic update."""
@@ -135,7 +135,7 @@ class DDPGConfig:
     env_params: dict[str, Any] = field(default_factory=dict)
     # 16 envs share each vector step's fixed cost (1.4 against 2.0 ms per update at 4 envs, 2-core CPU).
     num_envs: int = 16
-    total_steps: int = 40_000
+    total_steps: int = 100_000  # DDPG: 3 of 3 seeds at 500 in 94-138 s on 2 cores (40,000: 1 of 3)
     buffer_size: int = 10_000  # rejax (Pendulum): 10,000 recent transitions
     batch_size: int = 100  # rejax (Pendulum) and Fujimoto et al. 2018, sec. 6.1
     learning_starts: int = 1_000  # env steps of uniform random actions before the first update (rejax)
@@ -193,6 +193,10 @@ class DDPGConfig:
         C.require(self.batch_size <= self.buffer_size,
                   f"{name}.batch_size ({self.batch_size}) is larger than the buffer ({self.buffer_size})")
         C.check_devices(self, "num_envs", "batch_size")
+        # Split over 8 CPU devices, the twin critics' program stops in an all-reduce that one device never
+        # reaches (jax 0.10.2, tests/sharded_runs.py; one critic runs). Refused until that is understood.
+        C.require(self.devices == 1 or not self.twin_critics,
+                  f"{name}: twin_critics does not run split across devices yet; use devices=1")
         C.require(self.num_envs <= self.buffer_size,
                   f"{name}.num_envs ({self.num_envs}) exceeds buffer_size ({self.buffer_size}): one write "
                   "would hit a ring slot twice")
@@ -243,6 +247,7 @@ class TD3Config(DDPGConfig):
 
     PRESETS: ClassVar[dict[str, dict[str, Any]]] = {"tiny": _TINY, "mujoco": _MUJOCO}
 
+    total_steps: int = 40_000  # 3 of 3 seeds >= 475 in 45-49 s on 2 cores
     tau: float = 0.05  # rejax (Pendulum): polyak 0.95
     lr_anneal: bool = False
     twin_critics: bool = True
