@@ -47,8 +47,9 @@ def device_tag() -> str:
     return f"cpu-{os.cpu_count()}core" if d.platform == "cpu" else d.device_kind.replace(" ", "_")
 
 
-def make_episode(env: AircraftEnv, controller: str, mppi=None, max_steps: int = 600):
-    """episode(params, state0, key) -> per-step records (max_steps, ...) and totals; one episode (vmap it)."""
+def make_episode(env: AircraftEnv, controller: str, mppi=None, max_steps: int = 600, policy=None):
+    """episode(params, state0, key) -> per-step records (max_steps, ...) and totals; one episode (vmap it).
+    The pilot: `mppi` if given, else `policy(params, state, key) -> action` if given, else pursuit."""
 
     def episode(p: AircraftEnvParams, s0, key):
         plan0 = aircraft_pursuit_plan(env, p, s0, mppi.horizon) if mppi is not None else jnp.zeros((1, 4))
@@ -60,6 +61,8 @@ def make_episode(env: AircraftEnv, controller: str, mppi=None, max_steps: int = 
             k = jax.random.fold_in(key, t)
             if mppi is not None:
                 a, plan = mppi.act(p, (s, plan), k)
+            elif policy is not None:
+                a = policy(p, s, k)
             else:
                 a = aircraft_pursuit(p, s, k)
             ts = env.step(k, s, a, p)
@@ -87,14 +90,14 @@ def make_episode(env: AircraftEnv, controller: str, mppi=None, max_steps: int = 
     return episode
 
 
-def fly_all(env, controller, params_list, names, mppi, max_steps):
+def fly_all(env, controller, params_list, names, mppi, max_steps, policy=None):
     """Every (params, scenario) pair in one compiled call. Returns numpy dicts shaped (len(params), len(names))."""
     states = [sc.scenario_batch(p, names)[1] for p in params_list]
     s0 = jax.tree.map(lambda *xs: jnp.concatenate(xs), *states)
     pp = jax.tree.map(lambda *xs: jnp.repeat(jnp.stack([jnp.asarray(x, jnp.float32) for x in xs]), len(names), 0),
                       *params_list)
     n = len(params_list) * len(names)
-    fn = jax.jit(jax.vmap(make_episode(env, controller, mppi, max_steps)))
+    fn = jax.jit(jax.vmap(make_episode(env, controller, mppi, max_steps, policy)))
     t0 = time.perf_counter()
     out = jax.block_until_ready(fn(pp, s0, jax.random.split(jax.random.key(0), n)))
     wall = time.perf_counter() - t0
@@ -113,8 +116,8 @@ def plot_scenario(path, name, desc, runs):
     ax3 = fig.add_subplot(1, 3, 1, projection="3d")
     ax2 = fig.add_subplot(1, 3, 2)
     axc = fig.add_subplot(1, 3, 3)
-    styles = {"mpc": "-", "mpc-plain": ":", "pursuit": "--"}
-    colors = {"mpc": "C0", "mpc-plain": "C2", "pursuit": "C1"}
+    styles = {"mpc": "-", "mpc-plain": ":", "pursuit": "--", "learned": "-."}
+    colors = {"mpc": "C0", "mpc-plain": "C2", "pursuit": "C1", "learned": "C4"}
     for label, (rec, steps) in runs.items():
         a, t = rec["aircraft"][:steps] / 1000, rec["target"][:steps] / 1000
         ax3.plot(a[:, 0], a[:, 1], a[:, 2], styles[label], color=colors[label], label=f"aircraft ({label})")
@@ -151,6 +154,8 @@ def main(argv=None) -> int:
     ap.add_argument("--smoke", action="store_true", help="16 samples x 1 iteration, 2 perturbations, 200 steps")
     ap.add_argument("--samples", type=int, default=AIRCRAFT_MPC["num_samples"])
     ap.add_argument("--iterations", type=int, default=AIRCRAFT_MPC["iterations"])
+    ap.add_argument("--learned", default=None, metavar="STEM",
+                    help="a stored pilot (STEM.msgpack + STEM.json, benchmarks/aircraft_learned.py): a learned column")
     args = ap.parse_args(argv)
     os.makedirs(args.out, exist_ok=True)
     env = AircraftEnv()
@@ -164,11 +169,24 @@ def main(argv=None) -> int:
     params_list = [sc.perturbed(base, o) for _, o in perts]
     names = sc.SCENARIO_NAMES
     tag = device_tag() + ("_smoke" if args.smoke else "")
-    ctls = ("pursuit", "mpc", "mpc-plain")
+    ctls = ("pursuit", "mpc", "mpc-plain") + (("learned",) if args.learned else ())
+    shown = ("mpc", "mpc-plain", "pursuit") + (("learned",) if args.learned else ())  # the table's column order
+    policy = None
+    if args.learned:
+        from jaxrl_ag.algos import get as get_algo
+        from jaxrl_ag.algos.common.policy_file import load_policy
+        from jaxrl_ag.envs.aircraft.env import observation
+
+        algo, cfg, pp, _ = load_policy(args.learned)
+        act = get_algo(algo).make_act(cfg)
+
+        def policy(p, s, k):
+            return act(pp, observation(s, p), k)
 
     results, walls = {}, {}
     for ctl in ctls:
-        results[ctl], walls[ctl] = fly_all(env, ctl, params_list, names, planners.get(ctl), max_steps)
+        results[ctl], walls[ctl] = fly_all(env, ctl, params_list, names, planners.get(ctl), max_steps,
+                                           policy if ctl == "learned" else None)
         r = results[ctl]
         print(f"{ctl}: {r['captured'].sum()}/{r['captured'].size} captured, {walls[ctl]:.1f} s", flush=True)
 
@@ -203,21 +221,23 @@ def main(argv=None) -> int:
              "(fine-tuning, larger distance) or ours; every initial condition is ours (the thesis's are missing "
              "from our copy). Written by `python benchmarks/aircraft_scenarios.py`.", "",
              "| scenario | kind (whose) | MPC (ours) cost | capt. | time s | MPC plain (thesis) cost | capt. | "
-             "time s | pursuit cost | capt. | time s |", "|---|---|---:|:---:|---:|---:|:---:|---:|---:|:---:|---:|"]
+             "time s | pursuit cost | capt. | time s |" + (" learned cost | capt. | time s |" if args.learned else ""),
+             "|---|---|---:|:---:|---:|---:|:---:|---:|---:|:---:|---:|" + ("---:|:---:|---:|" if args.learned else "")]
     for n, r in summary["scenarios"].items():
-        cells = [f"{r[f'{c}_total_cost']:.1f} | {cap(r[f'{c}_captured'])} | {r[f'{c}_steps']:.0f}" for c in
-                 ("mpc", "mpc-plain", "pursuit")]
+        cells = [f"{r[f'{c}_total_cost']:.1f} | {cap(r[f'{c}_captured'])} | {r[f'{c}_steps']:.0f}" for c in shown]
         lines.append(f"| {n} | {r['kind']} ({r['kind_source']}) | " + " | ".join(cells) + " |")
     tot = {c: sum(r[f"{c}_total_cost"] for r in summary["scenarios"].values()) for c in ctls}
-    sums = " | | | ".join(f"**{tot[c]:.1f}**" for c in ("mpc", "mpc-plain", "pursuit"))
+    sums = " | | | ".join(f"**{tot[c]:.1f}**" for c in shown)
     lines += [f"| **sum** | | {sums} | | |",
               "", f"Captures over scenarios x sweep: MPC (ours) {summary['mpc_captures']}, MPC plain (thesis) "
-              f"{summary['mpc-plain_captures']}, pursuit {summary['pursuit_captures']}.", "",
-              "## Perturbation sweep: total cost, MPC (ours) / MPC plain (thesis) / pursuit; * = not captured", "",
+              f"{summary['mpc-plain_captures']}, pursuit {summary['pursuit_captures']}"
+              f"{', learned ' + summary['learned_captures'] + ' (' + args.learned + ')' if args.learned else ''}.", "",
+              "## Perturbation sweep: total cost, MPC (ours) / MPC plain (thesis) / pursuit"
+              f"{' / learned' if args.learned else ''}; * = not captured", "",
               "| perturbation | " + " | ".join(names) + " |", "|---|" + "---:|" * len(names)]
     for label, row in summary["perturbations"].items():
         cells = [" / ".join(f"{v[f'{c}_total_cost']:.1f}{'' if v[f'{c}_captured'] else '*'}"
-                            for c in ("mpc", "mpc-plain", "pursuit")) for v in row.values()]
+                            for c in shown) for v in row.values()]
         lines.append(f"| {label} | " + " | ".join(cells) + " |")
     lines += ["", "Wall time (all episodes of a pilot at once, compile included): " + ", ".join(
         f"{c} {walls[c]:.1f} s" for c in ctls) + "."]

@@ -12,6 +12,12 @@ harvest of the recipe and the MPC side by side) to `--out`.
     python benchmarks/greenhouse_table.py --seeds 8 --no-mpc     # recipes on all 8 held-out years
     python benchmarks/greenhouse_table.py --mpc-seeds 4 --mpc-replan 1   # the full MPC (GPU)
     python benchmarks/greenhouse_table.py --smoke                # 3-day season, seconds
+    python benchmarks/greenhouse_table.py --no-mpc --learned benchmarks/results/policies/greenhouse_td3
+                                                                 # + the learned row from a stored policy
+
+`--learned STEM` adds the row of a policy stored by `benchmarks/greenhouse_learned.py` (STEM.msgpack and
+STEM.json, `jaxrl_ag.algos.common.policy_file`), flown on the same held-out years with the same humidity
+term (training it: `benchmarks/greenhouse_learned.py`).
 
 The MPC re-plans every `--mpc-replan` hours (24-h horizon, `--mpc-iters` Adam steps on the action sequence,
 started from the better of its shifted previous plan and the recipe's plan for the coming hours).
@@ -113,6 +119,40 @@ def mpc_season(env, params, base, steps, horizon, iters, replan):
     return jax.jit(jax.vmap(one))(params)
 
 
+def learned_season(stem, params, batch, steps, humidity_cost):
+    """The stored policy's seasons on `batch` (held-out years). Returns (final states, history, actions,
+    rewards, name). The policy must have been trained with this humidity term."""
+    from jaxrl_ag.algos import get as get_algo
+    from jaxrl_ag.algos.common.policy_file import load_policy
+
+    algo, cfg, pp, meta = load_policy(stem)
+    if abs(float(meta.get("humidity_cost", 0.0)) - humidity_cost) > 1e-9:
+        raise SystemExit(f"{stem} was trained with humidity cost {meta.get('humidity_cost')}, the table runs "
+                         f"{humidity_cost}: pass the policy trained for this setting")
+    import jaxrl_ag
+
+    env_params = {k: v for k, v in cfg.env_params.items()
+                  if k not in ("domain_randomization", "reward_crop_value", "reward_scale", "unroll")}
+    env = jaxrl_ag.make("greenhouse", **env_params)[0].unwrapped
+    act = get_algo(algo).make_act(cfg)
+
+    def one(p):
+        key = jax.random.key(0)
+        obs, s = env.reset(key, p)
+
+        def body(c, _):
+            obs, s = c
+            a = act(pp, obs, key)
+            ts = env.step(key, s, a, p)
+            return (ts.obs, ts.state), ({k: ts.info[k] for k in HIST}, a, ts.reward, obs)
+
+        (_, s), (hist, acts, rew, obs_h) = jax.lax.scan(body, (obs, s), None, length=steps)
+        return s, hist, acts, rew
+
+    s, hist, acts, rew = jax.jit(jax.vmap(one))(batch)
+    return s, hist, acts, rew, f"learned ({algo}, {os.path.basename(stem)})"
+
+
 def summarise(name, s, rew, dmc):
     from jaxrl_ag.envs.greenhouse.env import K
 
@@ -177,6 +217,8 @@ def main() -> None:
     ap.add_argument("--mpc-iters", type=int, default=20)
     ap.add_argument("--mpc-replan", type=int, default=4, help="hours between MPC re-plans")
     ap.add_argument("--no-mpc", action="store_true")
+    ap.add_argument("--learned", nargs="*", default=[], metavar="STEM",
+                    help="stored policies (STEM.msgpack + STEM.json) to add as learned rows")
     ap.add_argument("--humidity-cost", type=float, default=0.0,
                     help="EUR m^-2 per hour above 95 %% RH (economics.HUMIDITY_COST_ON = 0.4; default 0: off)")
     ap.add_argument("--smoke", action="store_true", help="3-day season, small MPC")
@@ -228,6 +270,15 @@ def main() -> None:
         hists["mpc"] = (jax.tree.map(lambda x: np.asarray(x[0]), hist), np.asarray(acts[0]))
         print(json.dumps(row))
 
+    for stem in args.learned:
+        t0 = time.perf_counter()
+        s, hist, acts, rew, name = learned_season(stem, params, batch, steps, args.humidity_cost)
+        row = summarise(name, s, rew, dmc)
+        row["wall_s"] = round(time.perf_counter() - t0, 1)
+        rows.append(row)
+        hists["learned"] = (jax.tree.map(lambda x: np.asarray(x[0]), hist), np.asarray(acts[0]))
+        print(json.dumps(row))
+
     os.makedirs(args.out, exist_ok=True)
     suffix = ("_humidity" if args.humidity_cost > 0 else "") + ("_smoke" if args.smoke else "")
     stem = os.path.join(args.out, f"greenhouse_table_{tag}" + suffix)
@@ -250,15 +301,16 @@ def main() -> None:
         f"{k} {v[0]:.2f} / {v[1]:.3f}" for k, v in SOURCE_TABLE_III.items()) + " (CUM-FW / CUM-DW kg m^-2).", "",
         "+- is the standard deviation over weather years; wall s includes compilation. Regenerate: "
         f"`python benchmarks/greenhouse_table.py{' --smoke' if args.smoke else ''}"
-        f"{f' --humidity-cost {args.humidity_cost}' if args.humidity_cost else ''}`."]
+        f"{f' --humidity-cost {args.humidity_cost}' if args.humidity_cost else ''}"
+        f"{' --no-mpc' if args.no_mpc else ''}{(' --learned ' + ' '.join(args.learned)) if args.learned else ''}`."]
     with open(stem + ".md", "w") as f:
         f.write("\n".join(lines) + "\n")
     with open(stem + ".json", "w") as f:
         json.dump({"device": device, "jax": jax.__version__, "steps": steps, "weather_years": list(years),
                    "rows": rows, "args": vars(args)}, f, indent=1)
-    pair = ["recipe", "mpc" if "mpc" in hists else "high-co2"]
+    pair = ["recipe", "learned" if "learned" in hists else "mpc" if "mpc" in hists else "high-co2"]
     plot(stem.replace("greenhouse_table", "greenhouse_season") + ".png", [hists[p] for p in pair],
-         [f"{p} (weather year 0)" for p in pair])
+         [f"{p} (weather year {years[0]})" for p in pair])
     print("\n".join(lines))
 
 

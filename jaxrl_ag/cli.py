@@ -135,11 +135,14 @@ def cmd_train(args: argparse.Namespace) -> int:
     try:
         spec = get_algo(args.algo)
         overrides = {}
-        if getattr(args, "preset", None) is not None:
-            if args.preset not in spec.presets:
+        preset = getattr(args, "preset", None)
+        if preset is None and args.env in spec.presets:  # an env's own settings are the algorithm's default there
+            preset = args.env
+        if preset is not None and preset != "none":
+            if preset not in spec.presets:
                 valid = ", ".join(sorted(spec.presets)) or "none"
-                raise ValueError(f"{args.algo} has no preset {args.preset!r}; valid: {valid}")
-            overrides.update(spec.presets[args.preset])
+                raise ValueError(f"{args.algo} has no preset {preset!r}; valid: {valid}")
+            overrides.update(spec.presets[preset])
         overrides.update(runs.parse_overrides(args.set or [], spec.config))
         for name in ("num_envs", "total_steps"):
             if getattr(args, name) is not None:
@@ -161,7 +164,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         raise UsageError(f"jaxrl-ag: error: run directory {out} exists; pass --overwrite or --resume")
     if not args.json:
         print(f"training {args.algo} on {args.env}: {args.seeds} seed(s), {cfg.env_steps} env steps each, "
-              f"{cfg.num_envs} envs", flush=True)
+              f"{cfg.num_envs} envs" + (f", preset {preset}" if preset not in (None, "none") else ""), flush=True)
     try:
         summary = runs.train(args.algo, cfg, seeds=args.seeds, seed=args.seed, out=out,
                              overwrite=args.overwrite, checkpoint_every=args.checkpoint_every, resume=args.resume,
@@ -248,7 +251,8 @@ def build_parser() -> _Parser:
 
     train.add_argument("algo", metavar="ALGO", help=", ".join(list_algos()))
     train.add_argument("--preset", default=None, metavar="NAME",
-                       help="a named set of the algorithm's settings (its config's PRESETS), before --set")
+                       help="a named set of the algorithm's settings (its config's PRESETS), before --set; "
+                            "default: the one named after ENV where there is one ('none': no preset)")
     train.add_argument("--seeds", type=_positive_int, default=1, help="seeds trained together in one vmap")
     train.add_argument("--seed", type=int, default=0, help="base seed")
     train.add_argument("--num-envs", type=_positive_int, default=None)

@@ -112,6 +112,62 @@ _SEED_003 = {
 }
 
 
+# The greenhouse (`../shared/reference/seeds/000_*`: a DDPG setting hourly CO2/T/RH setpoints over a 4-month
+# season; its hyperparameters are not given). Env side, inside its contract (docs/envs/greenhouse.md): every
+# reset draws a training season (weather year 0-9999, prices, planted crop: `domain_randomization`); the
+# actions are offsets on the climate computer's base schedule (`offset_actions`: action 0 is the grower
+# recipe, so the untrained tanh actor starts there); the reward credits the crop's growth when it happens
+# (`reward_crop_value` 1, potential-based), in EUR per 100 m^2 (`reward_scale` 100: hourly rewards O(0.1-1)).
+# Algorithm side [design, short CPU runs]: a season is 2880 steps, so 16 envs x 4 updates per vector step
+# (update-to-data 0.25) to see many seasons; gamma 0.95 (a 20-h horizon: growth is credited when it happens,
+# what is left is the climate's inertia over a day); a 100,000-transition replay (35 seasons), 30 days of
+# random actions first, tau 0.005 and Adam 3e-4 / 1e-3 (Fujimoto et al. 2018, sec. 6.1), exploration 0.2;
+# 16 evaluation seasons at the end.
+_GREENHOUSE = {
+    "env_params": {"domain_randomization": True, "offset_actions": True, "reward_crop_value": 1.0,
+                   "reward_scale": 100.0},
+    "num_envs": 16,
+    "total_steps": 300_000,
+    "buffer_size": 100_000,
+    "batch_size": 256,
+    "learning_starts": 11_520,
+    "updates_per_iter": 4,
+    "actor_lr": 3e-4,
+    "critic_lr": 1e-3,
+    "tau": 0.005,
+    "gamma": 0.95,
+    "exploration_noise": 0.2,
+    "actor_hidden": (128, 128),
+    "critic_hidden": (128, 128),
+    "num_logs": 50,
+    "eval_episodes": 16,
+}
+
+
+# The aircraft (`../shared/reference/seeds/001_*`, Seppälä 2021: a DDPG pilot; our copy of the thesis lacks
+# its hyperparameters except the best actor's size, about 100,000 parameters, ch. 6.1.1): the actor
+# 256-256-128 (104k parameters, the MLP that benchmarks/aircraft_capacity.py times), critics 256-256;
+# CleanRL's MuJoCo TD3 settings otherwise (Adam 3e-4, batch 256, tau 0.005, exploration 0.1), 16 envs x 8
+# updates per vector step (update-to-data 0.5), a 300,000-transition replay, 10,000 random steps [design].
+_AIRCRAFT = {
+    "num_envs": 16,
+    "total_steps": 300_000,
+    "buffer_size": 300_000,
+    "batch_size": 256,
+    "learning_starts": 10_000,
+    "updates_per_iter": 8,
+    "actor_lr": 3e-4,
+    "critic_lr": 3e-4,
+    "tau": 0.005,
+    "gamma": 0.99,
+    "exploration_noise": 0.1,
+    "actor_hidden": (256, 256, 128),
+    "critic_hidden": (256, 256),
+    "num_logs": 50,
+    "eval_episodes": 64,
+}
+
+
 # `tiny`: the smallest run that exercises every piece (random steps, updates with an actor step in each
 # vector step also for TD3's policy_delay 2, evaluation), seconds on a CPU.
 _TINY = {"num_envs": 2, "total_steps": 200, "learning_starts": 20, "buffer_size": 200, "batch_size": 8,
@@ -241,7 +297,8 @@ class TD3Config(DDPGConfig):
     (sec. 5.3 / 6.1 of the paper). The other defaults are DDPGConfig's, rejax's Pendulum TD3 as it is:
     tau 0.05 and constant learning rates (15 of 16 seeds at >= 475 with them, docs/algos/ddpg.md)."""
 
-    PRESETS: ClassVar[dict[str, dict[str, Any]]] = {"tiny": _TINY, "mujoco": _MUJOCO}
+    PRESETS: ClassVar[dict[str, dict[str, Any]]] = {"tiny": _TINY, "mujoco": _MUJOCO, "greenhouse": _GREENHOUSE,
+                                                   "aircraft": _AIRCRAFT}
 
     tau: float = 0.05  # rejax (Pendulum): polyak 0.95
     lr_anneal: bool = False

@@ -101,8 +101,10 @@ def make(name: str, **overrides: Any) -> tuple[Env, Any]:
     """Build a registered environment and its parameters: `env, params = make("cartpole", gravity=9.81)`.
 
     Each keyword overrides either a field of the env's `params` dataclass (a dynamic value you may also
-    vmap over) or a static constructor argument of the env (a size that fixes array shapes). Unknown names
-    raise `ValueError` listing the valid ones. The env comes wrapped in `TimeLimit` (limit:
+    vmap over) or a static constructor argument of the env (a size that fixes array shapes). A dotted name
+    reaches into a nested params dataclass: `make("greenhouse", **{"econ.humidity_cost": 0.4})` (so that a
+    config's `env_params` dict, JSON from the command line, can set it). Unknown names raise `ValueError`
+    listing the valid ones. The env comes wrapped in `TimeLimit` (limit:
     `params.max_steps`), as Gymnasium's `make` does.
     """
     entry = spec(name)
@@ -114,11 +116,20 @@ def make(name: str, **overrides: Any) -> tuple[Env, Any]:
     ]
     ctor_kwargs = dict(entry.kwargs)
     param_overrides = {}
+    nested: dict[str, dict[str, Any]] = {}
     probe = cls(**ctor_kwargs)
     params = probe.default_params
     param_fields = [f.name for f in dataclasses.fields(params)] if dataclasses.is_dataclass(params) else []
     for key, value in overrides.items():
-        if key in param_fields:
+        head, dot, leaf = key.partition(".")
+        if dot and head in param_fields and dataclasses.is_dataclass(getattr(params, head)):
+            sub = getattr(params, head)
+            sub_fields = [f.name for f in dataclasses.fields(sub)]
+            if leaf not in sub_fields:
+                raise ValueError(f"{name!r} params.{head} has no field {leaf!r}; valid: {', '.join(sub_fields)}")
+            _check_value(key, getattr(sub, leaf), value)
+            nested.setdefault(head, {})[leaf] = value
+        elif key in param_fields:
             _check_value(key, getattr(params, key), value)
             param_overrides[key] = value
         elif key in ctor_names:
@@ -129,6 +140,9 @@ def make(name: str, **overrides: Any) -> tuple[Env, Any]:
             hint = f" (did you mean {close[0]!r}?)" if close else ""
             raise ValueError(f"{name!r} has no parameter {key!r}{hint}; valid: {', '.join(valid)}")
     env = cls(**ctor_kwargs) if ctor_kwargs != entry.kwargs else probe
-    params = env.default_params.replace(**param_overrides) if param_overrides else env.default_params
+    params = env.default_params
+    for head, fields in nested.items():
+        param_overrides[head] = param_overrides.get(head, getattr(params, head)).replace(**fields)
+    params = params.replace(**param_overrides) if param_overrides else params
     env.check_params(params)
     return TimeLimit(env), params

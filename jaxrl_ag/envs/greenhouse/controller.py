@@ -45,6 +45,18 @@ class ControllerParams:
     lamp_on_h: float = 2.0  # h of day the lamps switch on (lampsOn)
     lamp_off_h: float = 18.0  # h of day they switch off (lampsOff): a 16-h photoperiod
     lamp_off_sun_w: float = 200.0  # W m^-2 outdoor global radiation above which they stay off (lampsOffSun)
+    # The climate computer's base schedule, which `offset_actions` shift: the grower recipe of
+    # `algos.baselines.GREENHOUSE_RECIPE` [U: typical Dutch cucumber practice], and the offsets' reach.
+    base_t_day: float = 21.0  # degC, 06-20 h
+    base_t_night: float = 18.0  # degC
+    base_day_start_h: float = 6.0
+    base_day_end_h: float = 20.0
+    base_co2_light: float = 900.0  # ppm while the sun gives > 50 W m^-2 or the lamps are on
+    base_co2_dark: float = 400.0  # ppm
+    base_rh: float = 85.0  # %, RH setpoint (at most)
+    offset_co2_ppm: float = 700.0  # an offset action of +-1 moves the CO2 setpoint by this much [design]
+    offset_t_k: float = 6.0  # ... the temperature setpoint [design]
+    offset_rh_pct: float = 15.0  # ... the RH setpoint [design]
 
     def validate(self) -> None:
         for name in ("heat_max_w", "vent_max_m_s", "co2_max_kg", "heat_gain_w_k", "vent_band_k", "vent_band_rh",
@@ -75,6 +87,16 @@ def lamp_schedule(hour_of_day, iglob, on_h, off_h, off_sun_w):
     iglob [W m^-2] is below off_sun_w, else 0 (GreenLight's `lampOnNoScr` without its radiation-sum limit)."""
     on = (hour_of_day >= on_h) & (hour_of_day < off_h) & (iglob < off_sun_w)
     return on.astype(jnp.float32)
+
+
+def base_setpoints(hour_of_day, iglob, lamp, p: ControllerParams) -> jax.Array:
+    """The base schedule's [CO2 ppm, T degC, RH %] for an hour: day/night temperature, CO2 enrichment while
+    there is light (sun above 50 W m^-2 or lamps on), a fixed RH setpoint (the grower recipe's rule)."""
+    light = (iglob > 50.0) | (lamp > 0)
+    day = (hour_of_day >= p.base_day_start_h) & (hour_of_day < p.base_day_end_h)
+    t_sp = jnp.where(day, p.base_t_day, p.base_t_night)
+    co2 = jnp.where(light, p.base_co2_light, p.base_co2_dark)
+    return jnp.stack([co2, t_sp, jnp.broadcast_to(jnp.asarray(p.base_rh, jnp.float32), t_sp.shape)])
 
 
 def actuators(t, co2_ppm, rh, co2_sp, t_sp, rh_sp, lamp, w_rad, w_t, c, p: ControllerParams) -> Actuators:

@@ -99,6 +99,14 @@ class GreenhouseParams:
     init_t_c: float = 18.0  # degC initial air temperature [U]
     init_rh: float = 75.0  # % initial RH [U]
     drain_frac: float = 0.3  # -, drain share of irrigation (irrigation = transpiration / (1 - drain)) [U]
+    # Learning aids, both off by default (the source's reward). reward_crop_value = w adds the potential-based
+    # term w (Phi(s') - Phi(s)) (Ng et al. 1999, "Policy invariance under reward transformations"), Phi =
+    # `crop_value` [EUR m^-2], the standing crop's worth at the fruit price: an hour's assimilation is
+    # credited when it enters the plant rather than weeks later at harvest. Over a season the term sums to
+    # w (Phi(end) - Phi(start)), so the return is net profit plus w x the crop gained on the plant.
+    # reward_scale multiplies the reward (not the info terms).
+    reward_crop_value: float = 0.0
+    reward_scale: float = 1.0
 
     def validate(self) -> None:
         for sub in (self.climate, self.crop, self.econ, self.control, self.weather):
@@ -113,6 +121,9 @@ class GreenhouseParams:
             raise ValueError(f"greenhouse drain_frac must be in [0, 1), got {self.drain_frac}")
         if not -10.0 <= float(self.init_t_c) <= 45.0 or not 0.0 <= float(self.init_rh) <= 100.0:
             raise ValueError("greenhouse init_t_c must be in [-10, 45] degC and init_rh in [0, 100] %")
+        if not 0.0 <= float(self.reward_crop_value) <= 1.0 or not float(self.reward_scale) > 0.0:
+            raise ValueError(f"greenhouse reward_crop_value must be in [0, 1] and reward_scale > 0, got "
+                             f"{self.reward_crop_value}, {self.reward_scale}")
         table = self.weather_table
         if table is not None and table.num_rows * float(table.dt_s) < int(self.max_steps) * 3600.0:
             raise ValueError(f"greenhouse weather_table covers {table.num_rows * float(table.dt_s) / 3600:.1f} h, "
@@ -138,6 +149,7 @@ class GreenhouseState:
     wkey: jax.Array  # (2,) uint32 raw key of this season's synthetic weather
     weather: wx.Weather  # the weather at the current hour
     last: HourMeans  # the last hour's actuators
+    drawn: GreenhouseParams | None = None  # this season's params, with `domain_randomization` (else None)
 
 
 def ode_rhs(y: jax.Array, u: ctl.Actuators, w: tuple, p: GreenhouseParams) -> jax.Array:
@@ -195,12 +207,19 @@ class Greenhouse(Env[GreenhouseState, GreenhouseParams]):
     substeps: RK4 sub-steps per hourly action (static; must divide 3600 s). unroll: unroll the sub-step and
     RK4-stage loops (fewer, larger kernels on a GPU). lamp_action: the lamp is a fourth action instead of
     the grower's schedule (the source's agent sets three). scaled_actions: actions in [-1, 1] per entry.
+    offset_actions: the three actions in [-1, 1] are offsets on the climate computer's base schedule
+    (`controller.base_setpoints`, the grower recipe), +-1 moving each setpoint by `control.offset_*` (the
+    result clipped to the setpoint ranges); action 0 is the recipe. Real climate computers are driven this
+    way, by influences on a base schedule. Not with `lamp_action` or `scaled_actions`.
+    domain_randomization: every reset draws the season's params with `randomization.sample_params(key,
+    params)` (a training weather year, prices, planted crop, initial air) and the season keeps them in its
+    state (`state.drawn`), so a vmapped trainer with one `params` sees a different season in every episode.
     """
 
     deterministic_step = True  # the weather comes from the key drawn at reset; steps use no randomness
 
     def __init__(self, substeps: int = 12, unroll: bool = False, lamp_action: bool = False,
-                 scaled_actions: bool = False):
+                 scaled_actions: bool = False, offset_actions: bool = False, domain_randomization: bool = False):
         if int(substeps) < 1 or 3600 % int(substeps):
             raise ValueError(f"greenhouse substeps must divide 3600 s, got {substeps}")
         self.substeps = int(substeps)
@@ -208,6 +227,11 @@ class Greenhouse(Env[GreenhouseState, GreenhouseParams]):
         self.unroll = bool(unroll)
         self.lamp_action = bool(lamp_action)
         self.scaled_actions = bool(scaled_actions)
+        self.domain_randomization = bool(domain_randomization)
+        self.offset_actions = bool(offset_actions)
+        if self.offset_actions and (lamp_action or scaled_actions):
+            raise ValueError("greenhouse offset_actions excludes lamp_action and scaled_actions (offsets are in "
+                             "[-1, 1] already; the lamps follow the schedule)")
         self.num_actions = 4 if self.lamp_action else 3
 
     @property
@@ -243,6 +267,16 @@ class Greenhouse(Env[GreenhouseState, GreenhouseParams]):
             return physical
         low, high = ACTION_LOW[: self.num_actions], ACTION_HIGH[: self.num_actions]
         return (physical - jnp.asarray(low)) / jnp.asarray(0.5 * (high - low)) - 1.0
+
+    def setpoints(self, state: GreenhouseState, action: jax.Array, params: GreenhouseParams) -> jax.Array:
+        """The action in physical units (ACTION_NAMES[:num_actions]) for the hour that starts at `state`."""
+        if not self.offset_actions:
+            return self.physical_action(action)
+        c = params.control
+        hour = jnp.mod(state.hour, 24).astype(jnp.float32)
+        base = ctl.base_setpoints(hour, state.weather.iglob, self.scheduled_lamp(state, params), c)
+        reach = jnp.stack([jnp.asarray(c.offset_co2_ppm), jnp.asarray(c.offset_t_k), jnp.asarray(c.offset_rh_pct)])
+        return jnp.clip(base + action * reach, jnp.asarray(ACTION_LOW[:3]), jnp.asarray(ACTION_HIGH[:3]))
 
     def scheduled_lamp(self, state: GreenhouseState, params: GreenhouseParams) -> jax.Array:
         """The grower's lamps for the coming hour, from the hour of day and the radiation at its start."""
@@ -287,14 +321,24 @@ class Greenhouse(Env[GreenhouseState, GreenhouseParams]):
         of_year = jax.random.key_data(jax.random.fold_in(jax.random.key(WEATHER_YEAR_SEED), jnp.maximum(year, 0)))
         return jnp.where(year >= 0, of_year, from_key)
 
+    def season_params(self, state: GreenhouseState, params: GreenhouseParams) -> GreenhouseParams:
+        """The params the season runs under: those drawn at reset with `domain_randomization`, else `params`."""
+        return state.drawn if self.domain_randomization else params
+
     def reset_env(self, key: jax.Array, params: GreenhouseParams) -> tuple[jax.Array, GreenhouseState]:
+        drawn = None
+        if self.domain_randomization:
+            from jaxrl_ag.envs.greenhouse.randomization import sample_params
+
+            key, k_draw = jax.random.split(key)
+            params = drawn = sample_params(k_draw, params)
         params = _runtime(params)
         wkey = self.weather_key(key, params)
         w0 = self.weather_at(wkey, jnp.float32(0.0), params)
         zeros = jnp.zeros((len(TOTALS),), jnp.float32)
         z = jnp.zeros((), jnp.float32)
         state = GreenhouseState(self.initial_y(params, w0), zeros, zeros, jnp.zeros((), jnp.int32), wkey, w0,
-                                HourMeans(z, z, z, z))
+                                HourMeans(z, z, z, z), drawn)
         return self.obs(state, params), state
 
     def hour_dynamics(self, state: GreenhouseState, setpoints: jax.Array, lamp: jax.Array,
@@ -324,8 +368,8 @@ class Greenhouse(Env[GreenhouseState, GreenhouseParams]):
 
     def step_env(self, key: jax.Array, state: GreenhouseState, action: jax.Array,
                  params: GreenhouseParams) -> Timestep:
-        params = _runtime(params)
-        a = self.physical_action(action)
+        params = _runtime(self.season_params(state, params))
+        a = self.setpoints(state, action, params)
         lamp = a[3] if self.lamp_action else self.scheduled_lamp(state, params)
         y1, us, wrows, rh = self.hour_dynamics(state, a[:3], lamp, params)
         p, e = params.crop, params.econ
@@ -343,13 +387,15 @@ class Greenhouse(Env[GreenhouseState, GreenhouseParams]):
         costs = ec.hour_costs(d_fw, heat_mj, elec_kwh, state.totals[K["co2_dosed_kg"]], co2_kg, irrigation * 1e-3,
                               hour_of_day, humid_h, e)
         reward = ec.reward(costs, e)
+        reward = reward + params.reward_crop_value * (crop_value(y1, params) - crop_value(state.y, params))
+        reward = params.reward_scale * reward
         inc = jnp.stack([harvest_dw, co2_kg, y1[Y_VENT], y1[Y_ASSIM], y1[Y_RESP], heat_mj, elec_kwh, transp,
                          y1[Y_COND], irrigation, drain, costs.resource, costs.revenue, humid_h])
         totals, comp = _kahan(state.totals, state.comp, inc)
         last = HourMeans(jnp.mean(us.heat_w), 100.0 * jnp.mean(us.vent_m_s) / params.control.vent_max_m_s,
                          1e6 * jnp.mean(us.co2_kg), lamp)
         nxt = GreenhouseState(y1[:N_STATE], totals, comp, state.hour + 1, state.wkey,
-                              jax.tree.map(lambda x: x[-1], wrows), last)
+                              jax.tree.map(lambda x: x[-1], wrows), last, state.drawn)
         obs = self.obs(nxt, params)
         m = self.measurements(nxt, params)
         info = {
@@ -385,6 +431,8 @@ class Greenhouse(Env[GreenhouseState, GreenhouseParams]):
     def action_space(self, params: GreenhouseParams | None = None) -> Box:
         k = self.num_actions
         low, high, neutral = ACTION_LOW[:k], ACTION_HIGH[:k], ACTION_NEUTRAL[:k]
+        if self.offset_actions:
+            return Box(-1.0, 1.0, (k,), neutral=np.zeros((k,), np.float32))
         if self.scaled_actions:
             return Box(-1.0, 1.0, (k,), neutral=2.0 * (neutral - low) / (high - low) - 1.0)
         return Box(low, high, neutral=neutral)
@@ -401,17 +449,27 @@ def _unwrap_state(state):
     return state
 
 
-def greenhouse_terminal_value(params: GreenhouseParams, buffer_fruit_share: float = 0.6, leaf_share: float = 0.5):
-    """Value [EUR m^-2] of the crop carbohydrate still in the plant at the end of a planning horizon: fruit
-    on the plant, the fruit share of the buffer and a share of the leaves (the canopy that will assimilate
-    later), at the fresh-fruit price. Used by the MPC so that a 24-h horizon sees the worth of today's
-    assimilation, harvested days or weeks later [U: shares 0.6 (the fruit's part of the buffer outflow
-    under the recipe) and 0.5 (a guess; without it the planner starves the young canopy)]."""
+# Shares of the standing crop that `crop_value` counts: the fruit's part of the buffer outflow under the
+# recipe (0.6) and half of the leaves, the canopy that will assimilate later [U: 0.5 is a guess; without it
+# a 24-h planner starves the young canopy].
+BUFFER_FRUIT_SHARE, LEAF_SHARE = 0.6, 0.5
+
+
+def crop_value(y: jax.Array, params: GreenhouseParams, buffer_fruit_share: float = BUFFER_FRUIT_SHARE,
+               leaf_share: float = LEAF_SHARE) -> jax.Array:
+    """Worth [EUR m^-2] of the carbohydrate standing in the plant (ODE vector `y`, (>= 9,)): fruit on the plant,
+    the fruit share of the buffer and a share of the leaves, at the fresh-fruit price."""
+    dw_kg = 1e-6 * (y[Y_FRUIT] + buffer_fruit_share * y[Y_BUF] + leaf_share * y[Y_LEAF])
+    return params.econ.price_cucumber * dw_kg / params.crop.dmc
+
+
+def greenhouse_terminal_value(params: GreenhouseParams, buffer_fruit_share: float = BUFFER_FRUIT_SHARE,
+                              leaf_share: float = LEAF_SHARE):
+    """`state -> crop_value` at the end of a planning horizon: used by the MPC so that a 24-h horizon sees the
+    worth of today's assimilation, harvested days or weeks later."""
 
     def value(state):
-        s = _unwrap_state(state)
-        dw_kg = 1e-6 * (s.y[Y_FRUIT] + buffer_fruit_share * s.y[Y_BUF] + leaf_share * s.y[Y_LEAF])
-        return params.econ.price_cucumber * dw_kg / params.crop.dmc
+        return crop_value(_unwrap_state(state).y, params, buffer_fruit_share, leaf_share)
 
     return value
 

@@ -1,0 +1,53 @@
+"""Train seeds of an off-policy or on-policy algorithm in chunks of log intervals, with a wall-clock limit.
+
+The whole run is the algorithm's `Loop` (as `jaxrl-ag train` runs it), vmapped over seeds and advanced a
+chunk of log intervals per jitted call, so that progress prints as it goes and a time-boxed job (a GPU slot)
+stops cleanly between chunks with the state reached. No final evaluation: the callers evaluate the policy
+where they need it (held-out weather years, named scenarios).
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import jax
+import numpy as np
+
+
+def train_seeds(algo: str, cfg: Any, seeds: int, seed: int = 0, time_limit_s: float = 0.0,
+                chunks: int = 10, log=print) -> dict[str, Any]:
+    """Returns {"state": the vmapped train state, "metrics": {name: (seeds, logs_done)}, "logs_done",
+    "env_steps", "train_s", "compile_s"}. `time_limit_s` > 0 stops before a chunk that would end past it
+    (timed from after compilation)."""
+    from jaxrl_ag.algos import get
+
+    loop, _ = get(algo).make_loop(cfg)
+    keys = jax.random.split(jax.random.key(seed), seeds)
+    chunk = max(1, cfg.num_logs // chunks)
+    run = jax.jit(jax.vmap(loop.run, in_axes=(0, None, None)), static_argnums=(2,), donate_argnums=(0,))
+    t0 = time.perf_counter()
+    state = jax.jit(jax.vmap(loop.init))(keys)
+    compiled = run.lower(state, 0, chunk).compile()
+    compile_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    parts, done = [], 0
+    while done < cfg.num_logs:
+        n = min(chunk, cfg.num_logs - done)
+        state, metrics = compiled(state, done) if n == chunk else run(state, done, n)
+        metrics = jax.tree.map(np.asarray, metrics)
+        parts.append(metrics)
+        done += n
+        elapsed = time.perf_counter() - t0
+        ret = metrics["episode_return_sum"].sum(-1) / np.maximum(metrics["episodes"].sum(-1), 1)
+        q = metrics["q_mean_sum"].sum(-1) / np.maximum(metrics["update_iters"].sum(-1), 1) \
+            if "q_mean_sum" in metrics else np.full(seeds, np.nan)
+        log(f"  {done}/{cfg.num_logs} logs, {elapsed:.0f} s: episode return per seed {np.round(ret, 1).tolist()}, "
+            f"q {np.round(q, 1).tolist()}")
+        if time_limit_s and done < cfg.num_logs and elapsed * (done + chunk) / done > time_limit_s:
+            log(f"  stopping at {done}/{cfg.num_logs} logs: the next chunk would pass the time limit")
+            break
+    train_s = time.perf_counter() - t0
+    metrics = {k: np.concatenate([p[k] for p in parts], axis=1) for k in parts[0]}
+    return {"state": state, "metrics": metrics, "logs_done": done, "compile_s": compile_s, "train_s": train_s,
+            "env_steps": done * cfg.iters_per_log * cfg.num_envs}
