@@ -130,19 +130,37 @@ def main(argv=None) -> int:
     ap.add_argument("--repeats", type=int, default=30)
     ap.add_argument("--mpc-max-n", type=int, default=1 << 17)
     ap.add_argument("--skip-mpc", action="store_true")
+    ap.add_argument("--learned", default=None, metavar="STEM",
+                    help="time the stored learned pilot (STEM.msgpack + STEM.json, benchmarks/aircraft_learned.py: its "
+                         "actor with its observation normalisation) instead of the random-weight MLP")
     args = ap.parse_args(argv)
     if args.smoke:
         args.max_n, args.repeats, args.mpc_max_n = min(args.max_n, 4096), 3, 2
     os.makedirs(args.out, exist_ok=True)
     budget = args.budget_ms / 1e3
-    tag = device_tag() + ("_smoke" if args.smoke else "")
+    tag = device_tag() + ("_learned" if args.learned else "") + ("_smoke" if args.smoke else "")
     env = AircraftEnv()
     p = env.default_params
     layers = init_mlp(jax.random.key(0))
     n_par = num_params(layers)
     flops_per_aircraft = 2 * sum(w.size for w, _ in layers)
+    mlp_layers, policy_name = [OBS_DIM, *HIDDEN, 4], "random-weight MLP"
+    policy = mlp
+    if args.learned:
+        from jaxrl_ag.algos import get as get_algo
+        from jaxrl_ag.algos.common.policy_file import load_policy
+
+        algo, cfg, layers, _ = load_policy(args.learned)  # PolicyParams: the actor and its obs statistics
+        act = jax.vmap(get_algo(algo).make_act(cfg), in_axes=(None, 0, None))
+        policy = lambda w, obs: act(w, obs, key)  # noqa: E731  (deterministic: the key is unused)
+        kernels = [x for path, x in jax.tree_util.tree_leaves_with_path(layers.actor)
+                   if "kernel" in jax.tree_util.keystr(path)]
+        n_par = int(sum(x.size for x in jax.tree.leaves(layers.actor)))
+        flops_per_aircraft = 2 * sum(int(x.size) for x in kernels)
+        mlp_layers, policy_name = [OBS_DIM, *cfg.actor_hidden, 4], f"learned {algo} pilot {args.learned}"
     key = jax.random.key(1)
-    print(f"device {jax.devices()[0].device_kind}, MLP {n_par} params, budget {args.budget_ms} ms", flush=True)
+    print(f"device {jax.devices()[0].device_kind}, {policy_name}: {n_par} params, budget {args.budget_ms} ms",
+          flush=True)
     log: list[dict] = []
     load0 = os.getloadavg()[0]  # other processes on the machine skew the CPU timings: recorded
 
@@ -153,13 +171,13 @@ def main(argv=None) -> int:
         return jax.vmap(env.reset, in_axes=(0, None))(n_keys, p)
 
     def frame(w, state, obs):
-        a = mlp(w, obs)
+        a = policy(w, obs)
         ts = step(key, state, a, p)
         return w, ts.state, ts.obs
 
     frame_j = jax.jit(frame, donate_argnums=(1, 2))
     # (the actions overwrite 4 obs columns so that the next call depends on this one: nothing is skipped)
-    policy_j = jax.jit(lambda w, obs: (w, obs.at[:, :4].set(mlp(w, obs))), donate_argnums=(1,))
+    policy_j = jax.jit(lambda w, obs: (w, obs.at[:, :4].set(policy(w, obs))), donate_argnums=(1,))
     env_j = jax.jit(lambda state, a: (step(key, state, a, p).state, a), donate_argnums=(0,))
 
     def measure(n):
@@ -173,7 +191,7 @@ def main(argv=None) -> int:
     split = {}
     if cap:
         obs, state = reset(jax.random.split(jax.random.key(2), cap))
-        a = jax.block_until_ready(mlp(layers, obs))
+        a = jax.block_until_ready(policy(layers, obs))
         split["policy_ms"] = time_calls(policy_j, (layers, obs), args.repeats)[0] * 1e3  # donates obs
         split["env_step_ms"] = time_calls(env_j, (state, a), args.repeats)[0] * 1e3
         # Amortised: 10 frames in one scan (no per-call dispatch), per frame.
@@ -220,7 +238,8 @@ def main(argv=None) -> int:
                "decision_ms_one_aircraft": one["median_ms"] if one else None}
 
     result = {"device": jax.devices()[0].device_kind, "tag": tag, "budget_ms": args.budget_ms,
-              "mlp_params": n_par, "mlp_layers": [OBS_DIM, *HIDDEN, 4], "flops_per_aircraft": int(flops_per_aircraft),
+              "policy": policy_name, "mlp_params": n_par, "mlp_layers": mlp_layers,
+              "flops_per_aircraft": int(flops_per_aircraft),
               "capacity": cap, "capped_by_max_n": bool(cap and cap * 2 > args.max_n), "at_capacity": split,
               "policy_gflops_at_capacity": round(gflops, 1), "matmul_gflops": round(matmul_gflops, 1),
               "search_s": round(search_s, 1), "mpc": mpc,
@@ -233,7 +252,8 @@ def main(argv=None) -> int:
         w.writeheader()
         w.writerows(log)
     lines = [f"# Aircraft real-time capacity ({result['device']}, tag {tag})", "",
-             f"Largest N aircraft whose policy inference (MLP {result['mlp_layers']}, {n_par} params) + env step "
+             f"Largest N aircraft whose policy inference ({policy_name}, MLP {result['mlp_layers']}, {n_par} params) + "
+             "env step "
              f"fit in {args.budget_ms:g} ms (median of {args.repeats} single-frame calls): **{cap:,}**"
              + (" (the --max-n cap)" if result["capped_by_max_n"] else "") + ". Load average (1 min) before/after: "
              f"{result['load_average_1min_before_after']} on {os.cpu_count()} cores.", "",

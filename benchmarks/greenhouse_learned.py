@@ -50,12 +50,13 @@ def make_config(algo: str, humidity_cost: float, unroll: bool, **overrides):
     return cls(env="greenhouse", env_params=env_params, **{**preset, **overrides})
 
 
-def eval_env(cfg):
-    """The evaluation env: the training env's statics and humidity term, no randomisation, no TimeLimit."""
+def eval_env(cfg, plain_actions: bool = False):
+    """The evaluation env: the training env's statics and humidity term, no randomisation, no TimeLimit
+    (`plain_actions`: physical setpoints, not offsets, for the recipe)."""
     import jaxrl_ag
 
     env_params = dict(cfg.env_params)
-    for k in ("domain_randomization", "reward_crop_value", "reward_scale"):
+    for k in ("domain_randomization", "reward_crop_value", "reward_scale") + (("offset_actions",) * plain_actions):
         env_params.pop(k, None)
     env, params = jaxrl_ag.make("greenhouse", **env_params)
     return env.unwrapped, params
@@ -117,7 +118,7 @@ def recipe_totals(cfg, years, steps: int | None = None):
     from jaxrl_ag.algos.baselines import GREENHOUSE_RECIPE, greenhouse_recipe_act
     from jaxrl_ag.envs.greenhouse.randomization import eval_batch
 
-    env, params = eval_env(cfg)
+    env, params = eval_env(cfg, plain_actions=True)
     steps = int(params.max_steps) if steps is None else steps
     over = {k: jnp.float32(v) for k, v in GREENHOUSE_RECIPE.items()}
     run = season_rollout(env, greenhouse_recipe_act(env), steps)

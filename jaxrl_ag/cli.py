@@ -181,8 +181,22 @@ def cmd_eval(args: argparse.Namespace) -> int:
     from jaxrl_ag import runs
 
     try:
-        summary = runs.evaluate_run(args.run_dir, episodes=args.episodes, seed=args.seed,
-                                    max_steps=args.max_steps)
+        target = args.run_dir
+        is_policy = target.endswith((".msgpack", ".json")) or os.path.exists(target + ".msgpack")
+        if is_policy:
+            overrides = {}
+            for pair in args.env_set or []:
+                name, sep, text = pair.partition("=")
+                if not sep:
+                    raise ValueError(f"--env-set expects NAME=VALUE, got {pair!r}")
+                overrides[name] = json.loads(text) if text not in ("true", "false") else text == "true"
+            summary = runs.evaluate_policy_file(target, episodes=args.episodes or 1,
+                                                seed=args.seed, max_steps=args.max_steps, env_overrides=overrides)
+        elif args.env_set:
+            raise ValueError("--env-set applies to a stored policy (STEM.msgpack), not a run directory")
+        else:
+            summary = runs.evaluate_run(target, episodes=args.episodes or 1000, seed=args.seed,
+                                        max_steps=args.max_steps)
     except (ValueError, FileNotFoundError) as e:
         raise _refusal(e) from None
     if not args.json:
@@ -269,9 +283,13 @@ def build_parser() -> _Parser:
                        help="train across N devices (default 1): each seed's envs split, or the seeds (--shard)")
     train.add_argument("--shard", choices=("envs", "seeds"), default="envs",
                        help="what --devices splits: each seed's env batch (default) or the seeds")
-    ev = add("eval", cmd_eval, "evaluate the final policies of a run directory")
-    ev.add_argument("run_dir", metavar="RUN_DIR")
-    ev.add_argument("--episodes", type=_positive_int, default=1000, help="episodes per seed")
+    ev = add("eval", cmd_eval, "evaluate the final policies of a run directory, or a stored policy")
+    ev.add_argument("run_dir", metavar="RUN_DIR", help="a run directory, or a policy STEM(.msgpack) "
+                    "(jaxrl_ag.algos.common.policy_file)")
+    ev.add_argument("--episodes", type=_positive_int, default=None,
+                    help="episodes per seed (default 1000; 1 for a stored policy)")
+    ev.add_argument("--env-set", action="append", metavar="NAME=VALUE",
+                    help="for a stored policy: override its env's params (JSON values), e.g. weather_year=1000000")
     ev.add_argument("--seed", type=int, default=1)
     ev.add_argument("--max-steps", type=_positive_int, default=None, metavar="N",
                     help="cut each episode after N steps (default: the env's limit); cut ones are counted")

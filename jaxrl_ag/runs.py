@@ -302,6 +302,37 @@ def evaluate_run(run_dir: str, episodes: int = 1000, seed: int = 1,
             "device": jax.devices()[0].device_kind, "run_dir": os.path.abspath(run_dir)}
 
 
+def evaluate_policy_file(stem: str, episodes: int = 1, seed: int = 1, max_steps: int | None = None,
+                         env_overrides: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Greedy evaluation of a stored policy (`algos.common.policy_file`: STEM.msgpack + STEM.json) on its
+    config's env, with `env_overrides` on top of the config's `env_params` (e.g. a held-out weather year and
+    the training randomisation off: `{"domain_randomization": False, "weather_year": 1000000}`)."""
+    from jaxrl_ag.algos.common.policy_file import load_policy
+    from jaxrl_ag.core.registry import make
+
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes}")
+    _check_max_steps(max_steps)
+    stem = stem[: -len(".msgpack")] if stem.endswith(".msgpack") else stem[: -len(".json")] if stem.endswith(
+        ".json") else stem
+    if not (os.path.exists(stem + ".json") and os.path.exists(stem + ".msgpack")):
+        raise ValueError(f"{stem}: no policy files {stem}.json and {stem}.msgpack")
+    algo, cfg, params, meta = load_policy(stem)
+    env_params = {**dict(cfg.env_params), **(env_overrides or {})}
+    env, p = make(cfg.env, **env_params)
+    act = get_algo(algo).make_act(cfg)
+    t0 = time.perf_counter()
+    res = jax.jit(lambda k: evaluate(env, p, act, params, k, episodes, max_steps,
+                                     final_info=_info_keys(cfg.env)))(jax.random.key(seed))
+    returns = np.asarray(jax.block_until_ready(res.returns))[None]
+    out = {"env": cfg.env, "algo": algo, **_eval_summary(cfg.env, returns, res.finished[None]),
+           **_sim_figures(cfg.env, returns, res.final_info), "env_params": env_params,
+           "wall_s": round(time.perf_counter() - t0, 2), "device": jax.devices()[0].device_kind, "policy": stem}
+    out.pop("eval_return_mean_per_seed")
+    out.pop("seeds_solved", None)
+    return out
+
+
 def evaluate_reference(env_name: str, name: str, episodes: int = 1000, seed: int = 0,
                        env_overrides: dict[str, Any] | None = None,
                        max_steps: int | None = None) -> dict[str, Any]:

@@ -93,3 +93,49 @@ def test_policy_file_round_trip_acts_identically(tmp_path):
     k = jax.random.key(2)
     np.testing.assert_array_equal(np.asarray(act(result.state.params, obs, k)), np.asarray(act(params2, obs, k)))
     assert os.path.getsize(stem + ".msgpack") < 100_000 and json.load(open(stem + ".json"))["algo"] == "td3"
+
+
+def test_offset_action_zero_is_the_recipe_and_offsets_move_the_setpoints():
+    recipe_env, offset_env = ge.Greenhouse(), ge.Greenhouse(offset_actions=True)
+    params = recipe_env.default_params.replace(weather_year=EVAL_WEATHER_YEARS[0])
+    key = jax.random.key(0)
+
+    @jax.jit
+    def both(params):
+        obs, s = recipe_env.reset(key, params)
+        _, s2 = offset_env.reset(key, params)
+
+        def body(c, _):
+            obs, s, s2 = c
+            ts = recipe_env.step(key, s, greenhouse_recipe(None, obs, key), params)
+            ts2 = offset_env.step(key, s2, jnp.zeros((3,)), params)
+            return (ts.obs, ts.state, ts2.state), (ts.reward, ts2.reward)
+
+        _, (r, r2) = jax.lax.scan(body, (obs, s, s2), None, length=HOURS)
+        return r, r2, offset_env.setpoints(s2, jnp.array([1.0, -1.0, 1.0]), params)
+
+    r, r2, sp = both(params)
+    np.testing.assert_array_equal(np.asarray(r), np.asarray(r2))  # the same season, bit for bit
+    c = params.control  # hour 0, no sun, lamps off: night base 400 ppm, 18 degC, 85 %
+    np.testing.assert_allclose(np.asarray(sp), [400 + c.offset_co2_ppm, 18 - c.offset_t_k, 100.0], rtol=1e-6)
+    with pytest.raises(ValueError, match="offset_actions"):
+        ge.Greenhouse(offset_actions=True, scaled_actions=True)
+
+
+@pytest.mark.slow
+def test_stored_policy_reproduces_its_learned_row():
+    """The committed CPU policy, flown again on the held-out years it was evaluated on, gives its row."""
+    import sys
+
+    sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "benchmarks"))
+    from greenhouse_learned import evaluate_policy, totals_row
+
+    from jaxrl_ag.algos.common.policy_file import load_policy
+
+    stem = os.path.join(os.path.dirname(__file__), "..", "benchmarks", "results", "policies",
+                        "greenhouse_td3_cpu-2core")
+    algo, cfg, params, meta = load_policy(stem)
+    totals, _ = evaluate_policy(cfg, params, tuple(meta["eval_years"]))
+    row = totals_row("again", totals, float(ge.GreenhouseParams().crop.dmc))
+    for k in ("cum_fw", "net_profit", "heat_mj", "humid_h"):
+        np.testing.assert_allclose(row[k], meta["row"][k], rtol=1e-4)
