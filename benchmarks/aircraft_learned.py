@@ -74,6 +74,8 @@ def main() -> None:
     ap.add_argument("--buffer-size", type=int, default=None)
     ap.add_argument("--time-limit-s", type=float, default=0.0, help="stop training before this; 0: none")
     ap.add_argument("--smoke", action="store_true")
+    ap.add_argument("--vmap-seeds", action="store_true",
+                    help="train the seeds in one vmap (default: one after another; see train_chunks.train_seeds)")
     ap.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results"))
     ap.add_argument("--tag", default=None)
     args = ap.parse_args()
@@ -88,7 +90,8 @@ def main() -> None:
     device = jax.devices()[0].device_kind
     tag = args.tag or ("cpu-2core" if device == "cpu" and (os.cpu_count() or 0) <= 2 else device.replace(" ", "_"))
     tag += "_smoke" if args.smoke else ""
-    t = train_seeds(args.algo, cfg, args.seeds, args.seed, args.time_limit_s, log=lambda m: print(m, flush=True))
+    t = train_seeds(args.algo, cfg, args.seeds, args.seed, args.time_limit_s, log=lambda m: print(m, flush=True),
+                    sequential=not args.vmap_seeds)
     print(f"trained {args.seeds} seeds x {t['env_steps']} env steps in {t['train_s']:.1f} s "
           f"(+{t['compile_s']:.1f} s compile)", flush=True)
     per_seed, walls = [], []

@@ -144,7 +144,8 @@ def learned_season(stem, params, batch, steps, humidity_cost):
             obs, s = c
             a = act(pp, obs, key)
             ts = env.step(key, s, a, p)
-            return (ts.obs, ts.state), ({k: ts.info[k] for k in HIST}, a, ts.reward, obs)
+            sp = env.setpoints(s, a, p)  # physical setpoints (the actions may be offsets): for the plot
+            return (ts.obs, ts.state), ({k: ts.info[k] for k in HIST}, sp, ts.reward, obs)
 
         (_, s), (hist, acts, rew, obs_h) = jax.lax.scan(body, (obs, s), None, length=steps)
         return s, hist, acts, rew

@@ -16,16 +16,34 @@ import numpy as np
 
 
 def train_seeds(algo: str, cfg: Any, seeds: int, seed: int = 0, time_limit_s: float = 0.0,
-                chunks: int = 10, log=print) -> dict[str, Any]:
+                chunks: int = 10, log=print, sequential: bool = False) -> dict[str, Any]:
     """Returns {"state": the vmapped train state, "metrics": {name: (seeds, logs_done)}, "logs_done",
     "env_steps", "train_s", "compile_s"}. `time_limit_s` > 0 stops before a chunk that would end past it
-    (timed from after compilation)."""
+    (timed from after compilation; with `sequential`, per seed).
+
+    `sequential=True` trains the seeds one after another with one compiled program (same keys as the
+    vmapped run) and stacks the results: on jax 0.10.2's CPU backend the TD3 aircraft run vmapped over 2
+    seeds never returned from its first chunk (threads idle on a futex; one seed runs), cause not found."""
+    if sequential and seeds > 1:
+        keys = jax.random.split(jax.random.key(seed), seeds)
+        outs = [_train(algo, cfg, keys[i:i + 1], time_limit_s, chunks, log) for i in range(seeds)]
+        logs = min(o["logs_done"] for o in outs)
+        cut = [jax.tree.map(lambda x: x[:, :logs], o["metrics"]) for o in outs]
+        return {"state": jax.tree.map(lambda *xs: np.concatenate([np.asarray(x) for x in xs]),
+                                      *[o["state"] for o in outs]),
+                "metrics": {k: np.concatenate([c[k] for c in cut]) for k in cut[0]}, "logs_done": logs,
+                "compile_s": outs[0]["compile_s"], "train_s": sum(o["train_s"] for o in outs),
+                "env_steps": logs * cfg.iters_per_log * cfg.num_envs}
+    return _train(algo, cfg, jax.random.split(jax.random.key(seed), seeds), time_limit_s, chunks, log)
+
+
+def _train(algo: str, cfg: Any, keys: jax.Array, time_limit_s: float, chunks: int, log) -> dict[str, Any]:
+    seeds = keys.shape[0]
     from jaxrl_ag.algos import get
 
     loop, _ = get(algo).make_loop(cfg)
-    keys = jax.random.split(jax.random.key(seed), seeds)
     chunk = max(1, cfg.num_logs // chunks)
-    run = jax.jit(jax.vmap(loop.run, in_axes=(0, None, None)), static_argnums=(2,), donate_argnums=(0,))
+    run = jax.jit(jax.vmap(loop.run, in_axes=(0, None, None)), static_argnums=(2,))
     t0 = time.perf_counter()
     state = jax.jit(jax.vmap(loop.init))(keys)
     compiled = run.lower(state, 0, chunk).compile()
