@@ -29,7 +29,7 @@ def train_seeds(algo: str, cfg: Any, seeds: int, seed: int = 0, time_limit_s: fl
         outs = [_train(algo, cfg, keys[i:i + 1], time_limit_s, chunks, log) for i in range(seeds)]
         logs = min(o["logs_done"] for o in outs)
         cut = [jax.tree.map(lambda x: x[:, :logs], o["metrics"]) for o in outs]
-        return {"state": jax.tree.map(lambda *xs: np.concatenate([np.asarray(x) for x in xs]),
+        return {"state": jax.tree.map(lambda *xs: jax.numpy.concatenate(xs),
                                       *[o["state"] for o in outs]),
                 "metrics": {k: np.concatenate([c[k] for c in cut]) for k in cut[0]}, "logs_done": logs,
                 "compile_s": outs[0]["compile_s"], "train_s": sum(o["train_s"] for o in outs),

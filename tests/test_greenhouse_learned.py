@@ -33,6 +33,7 @@ def _season(env, params, key, hours=HOURS):
     return s, rew, profit
 
 
+@pytest.mark.slow
 def test_domain_randomisation_draws_a_season_per_reset_and_runs_under_it():
     dr, params = jaxrl_ag.make("greenhouse", domain_randomization=True)
     dr = dr.unwrapped
@@ -83,15 +84,18 @@ def test_policy_file_round_trip_acts_identically(tmp_path):
     from jaxrl_ag.algos.common.policy_file import load_policy, save_policy
 
     cfg = ddpg.TD3Config(env="cartpole-continuous", **ddpg.TD3Config.PRESETS["tiny"])
-    result = jax.jit(ddpg.make_train(cfg))(jax.random.key(0))
+    loop, _ = ddpg.make_loop(cfg)
+    params = loop.init(jax.random.key(0)).params  # fresh weights and statistics: what is stored is what acts
+    stats = params.obs_stats.replace(mean=params.obs_stats.mean + 0.5)  # non-default statistics travel too
+    params = params.replace(obs_stats=stats)
     stem = str(tmp_path / "policy")
-    save_policy(stem, "td3", cfg, result.state.params, {"note": "tiny"})
+    save_policy(stem, "td3", cfg, params, {"note": "tiny"})
     algo, cfg2, params2, meta = load_policy(stem)
     assert algo == "td3" and cfg2 == cfg and meta == {"note": "tiny"}
     obs = jax.random.normal(jax.random.key(1), (16, 4))
     act = jax.vmap(ddpg.make_act(cfg), in_axes=(None, 0, None))
     k = jax.random.key(2)
-    np.testing.assert_array_equal(np.asarray(act(result.state.params, obs, k)), np.asarray(act(params2, obs, k)))
+    np.testing.assert_array_equal(np.asarray(act(params, obs, k)), np.asarray(act(params2, obs, k)))
     assert os.path.getsize(stem + ".msgpack") < 100_000 and json.load(open(stem + ".json"))["algo"] == "td3"
 
 
