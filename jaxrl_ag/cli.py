@@ -135,11 +135,14 @@ def cmd_train(args: argparse.Namespace) -> int:
     try:
         spec = get_algo(args.algo)
         overrides = {}
-        if getattr(args, "preset", None) is not None:
-            if args.preset not in spec.presets:
+        preset = getattr(args, "preset", None)
+        if preset is None and args.env in spec.presets:  # an env's own settings are the algorithm's default there
+            preset = args.env
+        if preset is not None and preset != "none":
+            if preset not in spec.presets:
                 valid = ", ".join(sorted(spec.presets)) or "none"
-                raise ValueError(f"{args.algo} has no preset {args.preset!r}; valid: {valid}")
-            overrides.update(spec.presets[args.preset])
+                raise ValueError(f"{args.algo} has no preset {preset!r}; valid: {valid}")
+            overrides.update(spec.presets[preset])
         overrides.update(runs.parse_overrides(args.set or [], spec.config))
         for name in ("num_envs", "total_steps"):
             if getattr(args, name) is not None:
@@ -161,7 +164,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         raise UsageError(f"jaxrl-ag: error: run directory {out} exists; pass --overwrite or --resume")
     if not args.json:
         print(f"training {args.algo} on {args.env}: {args.seeds} seed(s), {cfg.env_steps} env steps each, "
-              f"{cfg.num_envs} envs", flush=True)
+              f"{cfg.num_envs} envs" + (f", preset {preset}" if preset not in (None, "none") else ""), flush=True)
     try:
         summary = runs.train(args.algo, cfg, seeds=args.seeds, seed=args.seed, out=out,
                              overwrite=args.overwrite, checkpoint_every=args.checkpoint_every, resume=args.resume,
@@ -178,8 +181,22 @@ def cmd_eval(args: argparse.Namespace) -> int:
     from jaxrl_ag import runs
 
     try:
-        summary = runs.evaluate_run(args.run_dir, episodes=args.episodes, seed=args.seed,
-                                    max_steps=args.max_steps)
+        target = args.run_dir
+        is_policy = target.endswith((".msgpack", ".json")) or os.path.exists(target + ".msgpack")
+        if is_policy:
+            overrides = {}
+            for pair in args.env_set or []:
+                name, sep, text = pair.partition("=")
+                if not sep:
+                    raise ValueError(f"--env-set expects NAME=VALUE, got {pair!r}")
+                overrides[name] = json.loads(text) if text not in ("true", "false") else text == "true"
+            summary = runs.evaluate_policy_file(target, episodes=args.episodes or 1,
+                                                seed=args.seed, max_steps=args.max_steps, env_overrides=overrides)
+        elif args.env_set:
+            raise ValueError("--env-set applies to a stored policy (STEM.msgpack), not a run directory")
+        else:
+            summary = runs.evaluate_run(target, episodes=args.episodes or 1000, seed=args.seed,
+                                        max_steps=args.max_steps)
     except (ValueError, FileNotFoundError) as e:
         raise _refusal(e) from None
     if not args.json:
@@ -248,7 +265,8 @@ def build_parser() -> _Parser:
 
     train.add_argument("algo", metavar="ALGO", help=", ".join(list_algos()))
     train.add_argument("--preset", default=None, metavar="NAME",
-                       help="a named set of the algorithm's settings (its config's PRESETS), before --set")
+                       help="a named set of the algorithm's settings (its config's PRESETS), before --set; "
+                            "default: the one named after ENV where there is one ('none': no preset)")
     train.add_argument("--seeds", type=_positive_int, default=1, help="seeds trained together in one vmap")
     train.add_argument("--seed", type=int, default=0, help="base seed")
     train.add_argument("--num-envs", type=_positive_int, default=None)
@@ -265,9 +283,13 @@ def build_parser() -> _Parser:
                        help="train across N devices (default 1): each seed's envs split, or the seeds (--shard)")
     train.add_argument("--shard", choices=("envs", "seeds"), default="envs",
                        help="what --devices splits: each seed's env batch (default) or the seeds")
-    ev = add("eval", cmd_eval, "evaluate the final policies of a run directory")
-    ev.add_argument("run_dir", metavar="RUN_DIR")
-    ev.add_argument("--episodes", type=_positive_int, default=1000, help="episodes per seed")
+    ev = add("eval", cmd_eval, "evaluate the final policies of a run directory, or a stored policy")
+    ev.add_argument("run_dir", metavar="RUN_DIR", help="a run directory, or a policy STEM(.msgpack) "
+                    "(jaxrl_ag.algos.common.policy_file)")
+    ev.add_argument("--episodes", type=_positive_int, default=None,
+                    help="episodes per seed (default 1000; 1 for a stored policy)")
+    ev.add_argument("--env-set", action="append", metavar="NAME=VALUE",
+                    help="for a stored policy: override its env's params (JSON values), e.g. weather_year=1000000")
     ev.add_argument("--seed", type=int, default=1)
     ev.add_argument("--max-steps", type=_positive_int, default=None, metavar="N",
                     help="cut each episode after N steps (default: the env's limit); cut ones are counted")
