@@ -49,8 +49,8 @@ def _result(procs: list[subprocess.Popen]) -> dict:
 
 
 def test_two_processes_train_one_split_run_as_one_process_does():
-    two = _result(_launch(num_processes=2, local_devices=2))
-    one = _result(_launch(num_processes=1, local_devices=4))
+    two_procs, one_proc = _launch(num_processes=2, local_devices=2), _launch(num_processes=1, local_devices=4)
+    two, one = _result(two_procs), _result(one_proc)
     assert two["processes"] == 2 and two["devices"] == 4 and two["local_devices"] == 2, two
     assert one["processes"] == 1 and one["devices"] == 4, one
     assert two["num_envs"] == one["num_envs"] == 4 and two["env_steps"] == one["env_steps"]
