@@ -144,6 +144,10 @@ tdmpc2-dmc() {  # TD-MPC2 on the Control Suite tasks at 100k agent steps, 3 seed
   step ${DMC_LIMIT:-590} python3 benchmarks/tdmpc2_dmc.py --envs ${DMC_ENVS:-pendulum-swingup,cartpole-swingup,walker-walk} \
     --seeds 3 --time-limit-s $(( ${DMC_LIMIT:-590} - 20 )) --out "$RES/tdmpc2_dmc" ${DMC_ARGS:-}
 }
+greenhouse-learned() {  # TD3 growers, 5 seeds at once, evaluated on held-out weather years (humidity term off, on)
+  step ${GH_LEARNED_LIMIT:-560} python3 benchmarks/greenhouse_learned.py --seeds 5 --eval-years 8 \
+    --humidity-cost ${GH_HUMIDITY:-0 0.4} --time-limit-s ${GH_TRAIN_S:-150} --out "$RES/greenhouse_learned"
+}
 tests() { step 150 python3 -m pytest -q -p no:cacheprovider tests/test_env_contract.py tests/test_rng.py; }
 {
   nvidia-smi -L
