@@ -133,11 +133,12 @@ def test_bad_config_is_refused_before_compiling(kw, message):
 
 
 def test_presets_are_valid_configs():
-    """Every preset builds (validated) on an env it fits; `td3` is TD3Config's defaults."""
+    """Every preset builds (validated) on an env it fits (an env's own preset on that env); `td3` is
+    TD3Config's defaults."""
     for cls in (ddpg.DDPGConfig, ddpg.TD3Config):
         assert "tiny" in cls.PRESETS
         for name, preset in cls.PRESETS.items():
-            env = "cartpole-continuous" if name == "tiny" else "walker"
+            env = name if name in jaxrl_ag.list_envs() else "cartpole-continuous" if name == "tiny" else "walker"
             cls(env=env, **preset)
     seed = ddpg.DDPGConfig(env="walker", **ddpg.DDPGConfig.PRESETS["seed-003"])
     assert (seed.actor_hidden, seed.gamma, seed.tau, seed.buffer_size, seed.batch_size, seed.exploration) == (
