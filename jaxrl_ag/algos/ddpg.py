@@ -191,7 +191,9 @@ class DDPGConfig:
     env_params: dict[str, Any] = field(default_factory=dict)
     # 16 envs share each vector step's fixed cost (1.4 against 2.0 ms per update at 4 envs, 2-core CPU).
     num_envs: int = 16
-    total_steps: int = 100_000  # DDPG: 3 of 3 seeds at 500 in 94-138 s on 2 cores (40,000: 1 of 3)
+    # 3 of 3 seeds at 500 on 2 cores, DDPG in 70-138 s and TD3 in 64-75 s; at 40,000 steps DDPG passed 1 of 3,
+    # TD3 2 or 3 of 3 (a change in the last bits of the critics' sums moved one seed from 476 to 152).
+    total_steps: int = 100_000
     buffer_size: int = 10_000  # rejax (Pendulum): 10,000 recent transitions
     batch_size: int = 100  # rejax (Pendulum) and Fujimoto et al. 2018, sec. 6.1
     learning_starts: int = 1_000  # env steps of uniform random actions before the first update (rejax)
@@ -304,7 +306,6 @@ class TD3Config(DDPGConfig):
     PRESETS: ClassVar[dict[str, dict[str, Any]]] = {"tiny": _TINY, "mujoco": _MUJOCO, "greenhouse": _GREENHOUSE,
                                                    "aircraft": _AIRCRAFT}
 
-    total_steps: int = 40_000  # 3 of 3 seeds >= 475 in 45-49 s on 2 cores
     tau: float = 0.05  # rejax (Pendulum): polyak 0.95
     lr_anneal: bool = False
     twin_critics: bool = True
