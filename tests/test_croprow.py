@@ -324,6 +324,7 @@ def wheeled_runs(wheeled):
     return np.asarray(run(p, jnp.asarray(np.repeat(a[:, None], 40, 1), jnp.float32), jax.random.key(0)))
 
 
+@pytest.mark.slow  # the wheeled MJX robot compiles for minutes on 2 cores; `croprow` fuzz covers it in make test
 def test_wheeled_no_nan_on_rough_ground(wheeled):
     """Random, out-of-range, NaN and inf actions on the roughest soil (5 deg RMS slope): finite obs/reward."""
     env, run = wheeled
@@ -335,6 +336,7 @@ def test_wheeled_no_nan_on_rough_ground(wheeled):
     assert np.isfinite(out).all()
 
 
+@pytest.mark.slow  # the wheeled MJX robot compiles for minutes on 2 cores; `croprow` fuzz covers it in make test
 def test_straight_drive_reaches_commanded_speed_through_lag(wheeled_runs):
     v, w, v_cmd = wheeled_runs[0], wheeled_runs[1], wheeled_runs[2]
     for i in (0, 1):
@@ -349,6 +351,7 @@ def test_straight_drive_reaches_commanded_speed_through_lag(wheeled_runs):
     np.testing.assert_allclose(wheeled_runs[5, :2, 10:], M.WHEEL_RADIUS, atol=2e-3)  # on its wheels
 
 
+@pytest.mark.slow  # the wheeled MJX robot compiles for minutes on 2 cores; `croprow` fuzz covers it in make test
 def test_commanded_turn_yields_commanded_yaw_rate(wheeled_runs):
     """Tolerance: mean yaw rate over 1-4 s within 10 % + 0.02 rad/s of the command (skid-steer slip)."""
     v, w = wheeled_runs[0], wheeled_runs[1]
@@ -706,6 +709,7 @@ def test_gt_pid_completes_short_rows(planar_gt):
     assert comp.all()
 
 
+@pytest.mark.slow  # 30 s of LiDAR driving; benchmarks/croprow_pid_table.py runs 100 fields
 def test_lidar_pid_keeps_the_lane_for_30_s():
     """Closed loop from the LiDAR alone: the row-line PD keeps 4 robots (4 fields, rough soil, starts 0.05 m off
     the centre line and turned 0.1 rad, alternating sides) in the lane for 300 steps (30 s) at ~v_ref; open-loop

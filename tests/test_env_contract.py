@@ -119,7 +119,9 @@ def _rollout(env, params, key, batch, steps, policy_key):
     return jax.tree.map(lambda *xs: jnp.stack(xs), *out)
 
 
-@pytest.mark.parametrize("name", ENVS)
+# Eager MJX steps the crop row op by op: minutes on 2 cores. make test-all runs it.
+@pytest.mark.parametrize("name", [pytest.param("croprow", marks=pytest.mark.slow) if n == "croprow" else n
+                                  for n in ENVS])
 def test_same_key_bit_identical_jitted_or_not(name):
     env, params = make(name)
     env = EpisodeStats(AutoReset(env))

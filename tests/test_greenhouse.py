@@ -283,6 +283,7 @@ def test_closed_cold_greenhouse_keeps_co2_positive():
     assert ppm.min() > 10.0 and ppm.max() < 2000.0
 
 
+@pytest.mark.slow  # 48 h of gradient MPC; benchmarks/greenhouse_table.py runs whole seasons
 def test_gradient_mpc_beats_the_recipe_over_48_h():
     """The MPC reference's planner (GradientMPC on the true model, recipe warm start, crop terminal value), cut
     to a 6-h horizon and 5 Adam steps, re-planning every hour for 48 h from day 30 of 4 recipe seasons (4

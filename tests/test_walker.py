@@ -180,6 +180,7 @@ def test_terminated_on_fall_with_final_obs_then_reset(episodes):
     np.testing.assert_array_equal(rec["reward_survive"][term], 0.0)  # Walker2d-v5: no healthy reward on a fall
 
 
+@pytest.mark.slow  # compiles the walker's MJX step (a minute on 2 cores), as its contract tests do
 def test_truncation_at_max_steps_and_bad_actions_sanitized():
     """With max_steps = 3 every episode is truncated (not terminated) on steps 3, 6, 9: no random-action
     episode falls in 0.024 s. Actions with NaN/inf components and out-of-range values run bit for bit as
