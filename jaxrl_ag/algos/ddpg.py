@@ -301,7 +301,8 @@ class TD3Config(DDPGConfig):
     """TD3 (Fujimoto et al. 2018, Algorithm 1): DDPG with twin critics and the min target, the actor and the
     targets updated every second critic update, and target policy smoothing with noise 0.2 clipped to 0.5
     (sec. 5.3 / 6.1 of the paper). The other defaults are DDPGConfig's, rejax's Pendulum TD3 as it is:
-    tau 0.05 and constant learning rates (15 of 16 seeds at >= 475 with them, docs/algos/ddpg.md)."""
+    tau 0.05 and constant learning rates (15 of 16 seeds at >= 475 with them at 40,000 steps,
+    `benchmarks/ddpg_cartpole.py --spread 16`)."""
 
     PRESETS: ClassVar[dict[str, dict[str, Any]]] = {"tiny": _TINY, "mujoco": _MUJOCO, "greenhouse": _GREENHOUSE,
                                                    "aircraft": _AIRCRAFT}
