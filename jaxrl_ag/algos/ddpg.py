@@ -30,7 +30,6 @@ argument of `train` to vmap over hyperparameters too.
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass, field
 from typing import Any, ClassVar, NamedTuple
 
@@ -175,7 +174,7 @@ _TINY = {"num_envs": 2, "total_steps": 200, "learning_starts": 20, "buffer_size"
 
 
 @dataclass(frozen=True)
-class DDPGConfig:
+class DDPGConfig(C.VectorStepSchedule):
     """DDPG settings. The defaults are for `cartpole-continuous` (CartPole-v1 with a continuous force) on a
     2-core CPU: rejax's published TD3 config for gymnax's Pendulum-v1 (keraJLi/rejax
     `configs/gymnax/pendulum.yaml`: 64-64 networks, Adam 1e-3, batch 100, a 10,000-transition replay, 1,000
@@ -273,27 +272,12 @@ class DDPGConfig:
         C.require(space.bounded, f"{self._name} needs a bounded action box; {self.env!r} has {space!r}")
 
     @property
-    def iters_per_log(self) -> int:
-        return self.total_steps // (self.num_envs * self.num_logs)
-
-    @property
-    def num_iters(self) -> int:
-        return self.iters_per_log * self.num_logs
-
-    @property
-    def env_steps(self) -> int:
-        """Env steps actually taken (total_steps rounded down to whole log intervals)."""
-        return self.num_iters * self.num_envs
-
-    @property
     def first_update_iter(self) -> int:
         """The first iteration (vector-env step) followed by updates."""
         return -(-self.learning_starts // self.num_envs)
 
     def hparams(self) -> HParams:
-        return HParams(
-            **{f.name: jnp.asarray(getattr(self, f.name), jnp.float32) for f in dataclasses.fields(HParams)}
-        )
+        return C.hparams_from(self, HParams)
 
 
 @dataclass(frozen=True)

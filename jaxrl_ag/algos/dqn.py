@@ -16,7 +16,6 @@ second argument of `train` to vmap over hyperparameters too.
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass, field
 from typing import Any, ClassVar, NamedTuple
 
@@ -33,7 +32,7 @@ from jaxrl_ag.core.wrappers import AutoReset, EpisodeStats
 
 
 @dataclass(frozen=True)
-class Config:
+class Config(C.VectorStepSchedule):
     """DQN settings. The defaults are rejax's published CartPole-v1 DQN config (keraJLi/rejax
     `configs/gymnax/cartpole.yaml`: 10 envs, 5 updates of batch 100 per step, dueling double DQN, swish,
     Polyak 0.98 once per env step, MSE loss, epsilon 1 -> 0.05) with a learning rate of 1.5e-3 decaying
@@ -98,27 +97,12 @@ class Config:
         C.make_env_for(self, "DQN", discrete=True)
 
     @property
-    def iters_per_log(self) -> int:
-        return self.total_steps // (self.num_envs * self.num_logs)
-
-    @property
-    def num_iters(self) -> int:
-        return self.iters_per_log * self.num_logs
-
-    @property
-    def env_steps(self) -> int:
-        """Env steps actually taken (total_steps rounded down to whole log intervals)."""
-        return self.num_iters * self.num_envs
-
-    @property
     def first_update_iter(self) -> int:
         """The first iteration (vector-env step) with gradient updates."""
         return -(-self.learning_starts // self.num_envs)
 
     def hparams(self) -> HParams:
-        return HParams(
-            **{f.name: jnp.asarray(getattr(self, f.name), jnp.float32) for f in dataclasses.fields(HParams)}
-        )
+        return C.hparams_from(self, HParams)
 
 
 @struct.dataclass

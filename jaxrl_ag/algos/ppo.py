@@ -10,7 +10,6 @@ Learning"); terminated ones do not. Discrete (categorical) and continuous (diago
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 from typing import Any, ClassVar, NamedTuple
 
@@ -60,8 +59,7 @@ class Config(C.OnPolicyConfig):
                   f"num_minibatches ({self.num_minibatches})")
 
     def hparams(self) -> HParams:
-        return HParams(**{f.name: jnp.asarray(getattr(self, f.name), jnp.float32)
-                          for f in dataclasses.fields(HParams)})
+        return C.hparams_from(self, HParams)
 
 
 @struct.dataclass

@@ -16,7 +16,6 @@ so that a constant baseline leaves the expected gradient unchanged.
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
@@ -61,8 +60,7 @@ class Config(C.OnPolicyConfig):
                   "learns from whole episodes only")
 
     def hparams(self) -> HParams:
-        return HParams(**{f.name: jnp.asarray(getattr(self, f.name), jnp.float32)
-                          for f in dataclasses.fields(HParams)})
+        return C.hparams_from(self, HParams)
 
 
 @struct.dataclass

@@ -1,9 +1,12 @@
-"""Validation helpers for algorithm configs: refuse nonsense before anything compiles."""
+"""Validation helpers for algorithm configs (refuse nonsense before anything compiles), and the pieces
+configs share: run sizes, hyperparameters as arrays."""
 
 from __future__ import annotations
 
 import dataclasses
 from typing import Any
+
+import jax.numpy as jnp
 
 from jaxrl_ag.core.registry import make
 from jaxrl_ag.core.spaces import Box, Discrete
@@ -55,6 +58,31 @@ def to_dict(cfg: Any) -> dict[str, Any]:
         v = getattr(cfg, f.name)
         out[f.name] = list(v) if isinstance(v, tuple) else v
     return out
+
+
+def hparams_from(cfg: Any, hparams_cls: type) -> Any:
+    """The `hparams_cls` (a struct dataclass of the settings that may be arrays) filled from `cfg`'s fields of
+    the same names, as float32 scalars."""
+    return hparams_cls(**{f.name: jnp.asarray(getattr(cfg, f.name), jnp.float32)
+                          for f in dataclasses.fields(hparams_cls)})
+
+
+class VectorStepSchedule:
+    """Sizes of a run made of vector-env steps of `num_envs` envs, logged `num_logs` times (DQN, DDPG,
+    TD-MPC2): `total_steps` rounded down to whole log intervals."""
+
+    @property
+    def iters_per_log(self) -> int:
+        return self.total_steps // (self.num_envs * self.num_logs)
+
+    @property
+    def num_iters(self) -> int:
+        return self.iters_per_log * self.num_logs
+
+    @property
+    def env_steps(self) -> int:
+        """Env steps actually taken (total_steps rounded down to whole log intervals)."""
+        return self.num_iters * self.num_envs
 
 
 @dataclasses.dataclass(frozen=True)

@@ -4,11 +4,8 @@ MODEL_SIZE`) and a small model for CPU runs."""
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
-
-import jax.numpy as jnp
 
 from jaxrl_ag.algos.common import config as C
 from jaxrl_ag.algos.common import sharding
@@ -21,7 +18,7 @@ ENCODERS = ("mlp", "conv1d")
 
 
 @dataclass(frozen=True)
-class Config:
+class Config(C.VectorStepSchedule):
     """TD-MPC2 (Hansen, Su & Wang 2024). Sources of the defaults: the official `config.yaml` unless noted.
 
     Sizes: `steps` counts env steps over all `num_envs` envs (the official runs use one env). Seeding: the
@@ -186,20 +183,7 @@ class Config:
                   f"{self.env_steps} env steps: total_steps rounded down to whole log intervals), so the agent "
                   "would never plan or learn online")
 
-    # --- derived sizes
-    @property
-    def iters_per_log(self) -> int:
-        return self.total_steps // (self.num_envs * self.num_logs)
-
-    @property
-    def num_iters(self) -> int:
-        return self.iters_per_log * self.num_logs
-
-    @property
-    def env_steps(self) -> int:
-        """Env steps actually taken (total_steps rounded down to whole log intervals)."""
-        return self.num_iters * self.num_envs
-
+    # --- derived sizes (iters_per_log, num_iters, env_steps: C.VectorStepSchedule)
     @property
     def capacity_per_env(self) -> int:
         """Time steps each env's replay ring keeps (official capacity: min(buffer_size, steps))."""
@@ -248,8 +232,7 @@ class Config:
         """The settings that may be arrays (`train.HParams`), from this config."""
         from jaxrl_ag.algos.tdmpc2.train import HParams
 
-        return HParams(**{f.name: jnp.asarray(getattr(self, f.name), jnp.float32)
-                          for f in dataclasses.fields(HParams)})
+        return C.hparams_from(self, HParams)
 
     def mppi(self, action_dim: int, discount: float) -> MPPISettings:
         return MPPISettings(self.horizon, self.plan_iterations(action_dim), self.num_samples, self.num_elites,
