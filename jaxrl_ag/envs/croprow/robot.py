@@ -12,8 +12,8 @@ Wheeled: free-joint chassis + 4 sphere wheels on a plane (flat ground; the soil 
 physics, see env.py: MJX's hfield collision with per-env fields would need a per-env Model), physics
 timestep 0.025 s x 4 substeps per 0.1 s control step, the Newton solver capped at 3 iterations x 4 line-search
 steps (static settings of `step`): the cheapest settings that pass the physics tests
-(benchmarks/croprow_physics_variants.py; benchmarks/results/croprow_physics_h200_5substeps_2026-12-13/). Planar: the lagged
-command is integrated as a unicycle (x, y, yaw) with the same substeps; no dynamics (fast).
+(benchmarks/croprow_physics_variants.py; benchmarks/results/croprow_physics_h200_5substeps_2026-12-13/).
+Planar: the lagged command is integrated as a unicycle (x, y, yaw) with the same substeps; no dynamics (fast).
 """
 
 from __future__ import annotations
