@@ -131,9 +131,8 @@ def test_stored_policy_reproduces_its_learned_row():
     """The committed CPU policy, flown again on the held-out years it was evaluated on, gives its row."""
     import sys
 
-    sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "benchmarks"))
-    from greenhouse_learned import evaluate_policy, totals_row
-
+    sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))  # the repository root
+    from benchmarks.greenhouse.learned import evaluate_policy, totals_row
     from jaxrl_ag.algos.common.policy_file import load_policy
 
     stem = os.path.join(os.path.dirname(__file__), "..", "benchmarks", "results", "policies",

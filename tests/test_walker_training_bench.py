@@ -1,4 +1,4 @@
-"""The bookkeeping of benchmarks/walker_training.py: compile-time accounting, the budget rule, the
+"""The bookkeeping of benchmarks/walker/training.py: compile-time accounting, the budget rule, the
 summary figures and the merge guard (the learners run on a GPU; `--smoke` runs them tiny)."""
 
 import importlib.util
@@ -11,7 +11,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-_PATH = Path(__file__).resolve().parents[1] / "benchmarks" / "walker_training.py"
+_PATH = Path(__file__).resolve().parents[1] / "benchmarks" / "walker" / "training.py"
 _spec = importlib.util.spec_from_file_location("walker_training", _PATH)
 wt = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(wt)

@@ -22,7 +22,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", ".."))
 
-from benchmarks.croprow_setup import ATOMIC_KEYS, atomic_shape, bench_params, set_atomic_shape  # noqa: E402
+from benchmarks.croprow.shared import ATOMIC_KEYS, atomic_shape, bench_params, set_atomic_shape  # noqa: E402
 from benchmarks.studies.kernel_times import kernel_times  # noqa: E402
 from jaxrl_ag.envs.croprow import lidar as L  # noqa: E402
 from jaxrl_ag.envs.croprow.env import CropRow  # noqa: E402
@@ -84,10 +84,10 @@ def main(argv=None) -> int:
     ap.add_argument("--atomic-shapes", default="16:4:4:4,8:2:4:4,16:4:8:4,16:4:2:2")
     ap.add_argument("--repeats", type=int, default=10)
     ap.add_argument("--spread", action="store_true",
-                    help="states with episodes started anywhere along the row (croprow_setup.bench_params)")
+                    help="states with episodes started anywhere along the row (croprow/shared.py's bench_params)")
     ap.add_argument("--out", type=Path, default=None)
     ap.add_argument("--best", nargs="*", type=Path, default=None,
-                    help="print the fastest correct shapes of these sweep JSONs as croprow_throughput.py arguments")
+                    help="print the fastest correct shapes of these sweep JSONs as croprow/throughput.py arguments")
     ap.add_argument("--best-mode", nargs="*", type=Path, default=None,
                     help="print the mode (atomic, or tiered where none ran correctly) of the fastest correct row "
                          "of these sweep JSONs")

@@ -1,6 +1,6 @@
 """What the crop-row benchmarks share: the states they start from and the "atomic" LiDAR kernels' shape.
 
-`croprow_throughput.py` and `studies/lidar_blocks_sweep.py` both import this (and not each other).
+`croprow/throughput.py` and `studies/lidar_blocks_sweep.py` both import this (and not each other).
 """
 
 from __future__ import annotations

@@ -7,11 +7,11 @@ then runs every seed's deterministic policy over full seasons of the held-out we
 the same years. Writes `greenhouse_learned_<tag>.json/.md` and the best seed's policy (by net profit on the
 held-out years) as `greenhouse_<algo>_<tag>.msgpack` + `.json` (its config) to `--out`; `load_policy` reads
 them back (`jaxrl_ag.algos.common.policy_file.load_policy`) and `evaluate_policy` reproduces the row
-(`benchmarks/greenhouse_table.py --learned STEM`).
+(`benchmarks/greenhouse/table.py --learned STEM`).
 
-    python benchmarks/greenhouse_learned.py --smoke                      # CPU, tiny sizes, seconds
-    python benchmarks/greenhouse_learned.py --seeds 1 --total-steps 300000 --eval-years 4   # CPU, minutes
-    python benchmarks/greenhouse_learned.py --seeds 5 --num-envs 128 --total-steps 3000000 \\
+    python benchmarks/greenhouse/learned.py --smoke                      # CPU, tiny sizes, seconds
+    python benchmarks/greenhouse/learned.py --seeds 1 --total-steps 300000 --eval-years 4   # CPU, minutes
+    python benchmarks/greenhouse/learned.py --seeds 5 --num-envs 128 --total-steps 3000000 \\
         --updates-per-iter 16 --humidity-cost 0 0.4                        # GPU
 
 `--humidity-cost` takes one value per setting (0: the source's reward; 0.4 = economics.HUMIDITY_COST_ON:
@@ -30,8 +30,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))  # this checkout's jaxrl_ag
-sys.path.insert(0, os.path.dirname(__file__))  # train_chunks
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", ".."))
+
+from benchmarks import RESULTS  # noqa: E402
 
 TARGET_PROFIT_X = 1.2  # the learned net profit's goal, x the recipe's on the same years
 TARGET_CUM_FW = 44.46  # kg m^-2, the source's DDPG (Table III)
@@ -139,7 +140,7 @@ def train_setting(args, humidity_cost: float, unroll: bool) -> dict:
                                "reward_scale": 100.0,
                                "econ.humidity_cost": float(humidity_cost), "max_steps": 72}}
     cfg = make_config(args.algo, humidity_cost, unroll, **over)
-    from train_chunks import train_seeds
+    from benchmarks.train_chunks import train_seeds
 
     t = train_seeds(args.algo, cfg, args.seeds, args.seed, args.time_limit_s, log=lambda m: print(m, flush=True))
     state, done, env_steps = t["state"], t["logs_done"], t["env_steps"]
@@ -187,7 +188,7 @@ def main() -> None:
     ap.add_argument("--humidity-cost", type=float, nargs="+", default=[0.0])
     ap.add_argument("--unroll", choices=["auto", "0", "1"], default="auto")
     ap.add_argument("--smoke", action="store_true", help="72-h seasons, tiny sizes: seconds on a CPU")
-    ap.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results"))
+    ap.add_argument("--out", default=RESULTS)
     ap.add_argument("--tag", default=None)
     args = ap.parse_args()
     if not 1 <= args.eval_years <= len(EVAL_WEATHER_YEARS):
@@ -227,7 +228,7 @@ def main() -> None:
                          f"{row['water_m3']:.3f} | {row['humid_h']:.0f} |")
         lines += ["", f"Best seed ({r['best_seed']}) policy: `{os.path.basename(stem)}.msgpack`.", ""]
     lines += ["+- is the standard deviation over seasons (years, and seeds in the all-seeds row). "
-              f"Regenerate: `python benchmarks/greenhouse_learned.py {' '.join(sys.argv[1:])}`."]
+              f"Regenerate: `python benchmarks/greenhouse/learned.py {' '.join(sys.argv[1:])}`."]
     stem = os.path.join(args.out, f"greenhouse_learned_{tag}")
     with open(stem + ".md", "w") as f:
         f.write("\n".join(lines) + "\n")

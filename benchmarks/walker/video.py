@@ -1,8 +1,8 @@
 """Side-view video of the walker from MuJoCo's renderer (needs an OpenGL backend: MUJOCO_GL=egl works on a
 GPU machine and, through Mesa, on a headless CPU box; MUJOCO_GL=osmesa needs libosmesa6).
 
-    MUJOCO_GL=egl python benchmarks/walker_video.py --out benchmarks/results
-    MUJOCO_GL=egl python benchmarks/walker_video.py --policy sine --seconds 4
+    MUJOCO_GL=egl python benchmarks/walker/video.py --out benchmarks/results
+    MUJOCO_GL=egl python benchmarks/walker/video.py --policy sine --seconds 4
 
 Runs `AutoReset(make("walker"))` (MJX) for `--seconds` under the policy (`random`: uniform actions, the
 episodes fall and restart; `sine`: an open-loop gait, hips and knees in antiphase; `actions`: an .npy of
@@ -23,9 +23,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", ".."))
 
 import jaxrl_ag  # noqa: E402
+from benchmarks import RESULTS  # noqa: E402
 from jaxrl_ag.core import AutoReset  # noqa: E402
 from jaxrl_ag.envs import walker as W  # noqa: E402
 
@@ -47,7 +48,7 @@ def policy_actions(kind: str, steps: int, seed: int, path: str | None) -> np.nda
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--out", type=Path, default=Path(__file__).resolve().parent / "results")
+    ap.add_argument("--out", type=Path, default=Path(RESULTS))
     ap.add_argument("--seconds", type=float, default=6.0)
     ap.add_argument("--policy", choices=("random", "sine", "actions"), default="random")
     ap.add_argument("--actions", default=None, help="an .npy of shape (steps, 6) for --policy actions")

@@ -1,7 +1,7 @@
 """Crop-row benchmark: env steps/s with the 1081-beam LiDAR, LiDAR rays/s, mjx.ray comparison, compile time.
 
-    python benchmarks/croprow_throughput.py --out benchmarks/results            # full (GPU)
-    python benchmarks/croprow_throughput.py --smoke --out /tmp/croprow_smoke    # tiny sizes, CPU < ~90 s
+    python benchmarks/croprow/throughput.py --out benchmarks/results            # full (GPU)
+    python benchmarks/croprow/throughput.py --smoke --out /tmp/croprow_smoke    # tiny sizes, CPU < ~90 s
 
 Measures, in one process on one device:
 1. env steps/s of `AutoReset(CropRow(gt=False))` (LiDAR observation) under uniform random actions, vmap over
@@ -13,7 +13,7 @@ Measures, in one process on one device:
 4. compile time of reset + step (first call of the jitted reset and of the jitted step, wheeled).
 Jobs run most wanted first and the JSON is rewritten after each, so a run cut short keeps what it measured.
 Writes `croprow_<tag>.json` and `croprow_<tag>.md` to `--out` (tag = device kind, or `--tag`). The PID
-references' table is `benchmarks/croprow_pid_table.py`.
+references' table is `benchmarks/croprow/pid_table.py`.
 """
 
 from __future__ import annotations
@@ -29,9 +29,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # the repository root
 
-from benchmarks.croprow_setup import SPREAD_END, bench_params, set_atomic_shape  # noqa: E402
+from benchmarks import RESULTS  # noqa: E402
+from benchmarks.croprow.shared import SPREAD_END, bench_params, set_atomic_shape  # noqa: E402
 from jaxrl_ag.core import AutoReset, BatchAutoReset  # noqa: E402
 from jaxrl_ag.envs.croprow import lidar as L  # noqa: E402
 from jaxrl_ag.envs.croprow import mjcf as M  # noqa: E402
@@ -164,7 +165,7 @@ def _starts(row: dict) -> str:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--smoke", action="store_true", help="tiny sizes (CPU check of the script)")
-    ap.add_argument("--out", type=Path, default=Path(__file__).resolve().parent / "results")
+    ap.add_argument("--out", type=Path, default=Path(RESULTS))
     ap.add_argument("--tag", default=None)
     ap.add_argument("--jobs", default=None,
                     help="only these jobs, in this order: a comma list of KIND:ENVS[:LIDAR_MODE[:planar][:spread]] "

@@ -1,6 +1,6 @@
 """Top-down picture of a crop-row field with the robot and its LiDAR hits (matplotlib, CPU).
 
-    python benchmarks/croprow_plot.py --out benchmarks/results
+    python benchmarks/croprow/plot.py --out benchmarks/results
 
 Draws one field (key `--seed`) after the GT PID has driven `--steps` control steps on the planar base:
 left, the whole 120 m x 4 rows (squeezed); right, 9 m around the robot with stalks to scale, the chassis
@@ -12,16 +12,20 @@ from __future__ import annotations
 
 import argparse
 import functools
+import sys
 from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxrl_ag.algos.croprow_pid import PIDGains, gt_pid
-from jaxrl_ag.envs.croprow import lidar as L
-from jaxrl_ag.envs.croprow import mjcf as M
-from jaxrl_ag.envs.croprow.env import CropRow
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # the repository root
+
+from benchmarks import RESULTS  # noqa: E402
+from jaxrl_ag.algos.croprow_pid import PIDGains, gt_pid  # noqa: E402
+from jaxrl_ag.envs.croprow import lidar as L  # noqa: E402
+from jaxrl_ag.envs.croprow import mjcf as M  # noqa: E402
+from jaxrl_ag.envs.croprow.env import CropRow  # noqa: E402
 
 
 @functools.lru_cache(maxsize=8)
@@ -82,7 +86,7 @@ def draw_scan(ax, env: CropRow, s, p, behind: float = 3.0, ahead: float = 6.0) -
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--out", type=Path, default=Path(__file__).resolve().parent / "results")
+    ap.add_argument("--out", type=Path, default=Path(RESULTS))
     ap.add_argument("--seed", type=int, default=3)
     ap.add_argument("--steps", type=int, default=200)
     args = ap.parse_args(argv)

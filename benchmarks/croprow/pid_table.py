@@ -1,9 +1,9 @@
 """The crop-row PID references over held-out fields: completion, distance as the thesis's Table 1 reports it,
 and how the episodes ended, for `croprow-gt` and `croprow` on 120 m rows and on the thesis's 57.5 m test rows.
 
-    python benchmarks/croprow_pid_table.py --out benchmarks/results                  # wheeled MJX robot (CPU)
-    python benchmarks/croprow_pid_table.py --out /tmp/pid --episodes 4 --planar      # smoke, < 2 min on a CPU
-    python benchmarks/croprow_pid_table.py --out DIR --settings all                   # the harder fields
+    python benchmarks/croprow/pid_table.py --out benchmarks/results                  # wheeled MJX robot (CPU)
+    python benchmarks/croprow/pid_table.py --out /tmp/pid --episodes 4 --planar      # smoke, < 2 min on a CPU
+    python benchmarks/croprow/pid_table.py --out DIR --settings all                   # the harder fields
 
 Each row is what `jaxrl-ag baseline ENV pid --episodes N --seed S` evaluates (`runs.evaluate_reference`: the
 same `evaluate` call, fields drawn from `key(S)`), with each episode's collision cause kept as well. Writes
@@ -27,7 +27,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # the repository root
 
 from jaxrl_ag.algos.baselines import make_reference  # noqa: E402
 from jaxrl_ag.algos.common.evaluate import evaluate  # noqa: E402
@@ -106,7 +106,7 @@ def main(argv=None) -> int:
         print(row, flush=True)
         stem.with_suffix(".json").write_text(json.dumps(res, indent=1))
     lines = [f"# Crop-row PID references ({res['device']}, jax {res['jax']})", "",
-             f"`python benchmarks/croprow_pid_table.py --out DIR{' --planar' if args.planar else ''}`; each row "
+             f"`python benchmarks/croprow/pid_table.py --out DIR{' --planar' if args.planar else ''}`; each row "
              f"equals `jaxrl-ag baseline ENV pid --episodes {args.episodes} --seed {args.seed}`"
              f"{' (with planar=True)' if args.planar else ''}.", "",
              "| env | observation | row m | episodes | completion | mean distance m (Table 1's: reached along "
@@ -135,7 +135,7 @@ def _outcome_cells(r: dict) -> str:
 def fields_markdown(res: dict, flags: str) -> str:
     """The `--settings` table of `res` (the JSON it writes) as markdown; `flags` the command's flags."""
     lines = [f"# Crop-row PID references on harder held-out fields ({res['device']}, jax {res['jax']})", "",
-             f"`python benchmarks/croprow_pid_table.py --out DIR {flags}`: fields from `eval_key(0)`.", "",
+             f"`python benchmarks/croprow/pid_table.py --out DIR {flags}`: fields from `eval_key(0)`.", "",
              "| setting | env | observation | episodes | completion | mean distance m (reached) | mean travelled m | "
              "ended by (lateral / tilt / stall / contact) | time limit | mean abs lateral error m | mean speed m/s "
              "| wall s |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]

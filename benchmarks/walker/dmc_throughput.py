@@ -1,7 +1,7 @@
 """Agent steps/s of the Control Suite ports (MJX, batched) against dm_control (MuJoCo C, one env).
 
-    python benchmarks/dmc_throughput.py --batch-sizes 1,16 --steps 32 --out /tmp/dmc_tp        # CPU smoke
-    python benchmarks/dmc_throughput.py --batch-sizes 1,256,4096,16384 --out benchmarks/results/dmc_tp_gpu
+    python benchmarks/walker/dmc_throughput.py --batch-sizes 1,16 --steps 32 --out /tmp/dmc_tp        # CPU smoke
+    python benchmarks/walker/dmc_throughput.py --batch-sizes 1,256,4096,16384 --out benchmarks/results/dmc_tp_gpu
 
 Ours: `jaxrl_ag.throughput.env_throughput` (random policy on `AutoReset(make(task))`, vmapped over the
 batch, one `lax.scan` of `--steps` agent steps per jitted run, compile timed apart, best of `--repeats`).
@@ -24,8 +24,10 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from jaxrl_ag import throughput as tp
-from jaxrl_ag.envs.dmc.reference import SUITE_TASKS, load
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # the repository root
+
+from jaxrl_ag import throughput as tp  # noqa: E402
+from jaxrl_ag.envs.dmc.reference import SUITE_TASKS, load  # noqa: E402
 
 
 def dm_control_steps_per_s(name: str, steps: int, action_repeat: int = 2) -> float:

@@ -10,9 +10,9 @@ from `--start` until the median exceeds the budget (or `--max-n`, or an allocati
 the last N that fit and the first that did not, to within 2 %. Random weights (the cost does not depend on
 them); matmuls at the backend's default precision (TF32 on H100: a policy needs no more).
 
-    python benchmarks/aircraft_capacity.py --out benchmarks/results           # CPU
-    python benchmarks/aircraft_capacity.py --smoke --out /tmp/cap              # < 60 s
-    python benchmarks/aircraft_capacity.py --out $OUT                          # GPU (same script)
+    python benchmarks/aircraft/capacity.py --out benchmarks/results           # CPU
+    python benchmarks/aircraft/capacity.py --smoke --out /tmp/cap              # < 60 s
+    python benchmarks/aircraft/capacity.py --out $OUT                          # GPU (same script)
 
 Writes `aircraft_capacity_<device>.{json,md,csv}` to --out.
 """
@@ -31,8 +31,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", ".."))
 
+from benchmarks import RESULTS  # noqa: E402
 from jaxrl_ag.envs.aircraft.env import OBS_DIM, AircraftEnv  # noqa: E402
 
 HIDDEN = (256, 256, 128)
@@ -122,7 +123,7 @@ def search(measure, start: int, max_n: int, budget_s: float, log: list, label: s
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results"))
+    ap.add_argument("--out", default=RESULTS)
     ap.add_argument("--smoke", action="store_true", help="small caps and few repeats: < 60 s on a CPU")
     ap.add_argument("--budget-ms", type=float, default=10.0, help="the frame: 10 ms = a 100-Hz simulation")
     ap.add_argument("--start", type=int, default=1024)
@@ -131,7 +132,7 @@ def main(argv=None) -> int:
     ap.add_argument("--mpc-max-n", type=int, default=1 << 17)
     ap.add_argument("--skip-mpc", action="store_true")
     ap.add_argument("--learned", default=None, metavar="STEM",
-                    help="time the stored learned pilot (STEM.msgpack + STEM.json, benchmarks/aircraft_learned.py: its "
+                    help="time the stored learned pilot (STEM.msgpack + STEM.json, benchmarks/aircraft/learned.py: its "
                          "actor with its observation normalisation) instead of the random-weight MLP")
     args = ap.parse_args(argv)
     if args.smoke:
@@ -266,7 +267,7 @@ def main(argv=None) -> int:
                   f"decision): one aircraft's decision {mpc['decision_ms_one_aircraft']} ms; capacity "
                   f"{mpc['capacity_at_budget']} aircraft in {args.budget_ms:g} ms, {mpc['capacity_at_1s_tick']} in the "
                   "model's own 1-s tick.", ""]
-    lines += ["Written by `benchmarks/aircraft_capacity.py`; every measured N is in the CSV."]
+    lines += ["Written by `benchmarks/aircraft/capacity.py`; every measured N is in the CSV."]
     with open(os.path.join(args.out, f"aircraft_capacity_{tag}.md"), "w") as f:
         f.write("\n".join(lines) + "\n")
     print("\n".join(lines))

@@ -1,9 +1,9 @@
 """Greenhouse seasons per second: one jitted scan of N greenhouses x a full season (recipe policy) vs the
 float64 SciPy reference (tests/greenhouse_reference.py, solve_ivp per sub-step) on the CPU.
 
-    python benchmarks/greenhouse_throughput.py --out benchmarks/results             # 1024 .. 131072 greenhouses
-    python benchmarks/greenhouse_throughput.py --smoke --out /tmp/gh                  # tiny, < 60 s on a CPU
-    python benchmarks/greenhouse_throughput.py --accuracy --sizes 1024 --out ...      # + full-season float32
+    python benchmarks/greenhouse/throughput.py --out benchmarks/results             # 1024 .. 131072 greenhouses
+    python benchmarks/greenhouse/throughput.py --smoke --out /tmp/gh                  # tiny, < 60 s on a CPU
+    python benchmarks/greenhouse/throughput.py --accuracy --sizes 1024 --out ...      # + full-season float32
                                                                                       #   vs float64 accuracy
 Goal: 100,000 full seasons in < 10 s on one GPU. Writes greenhouse_throughput_<device>.csv/.json/.md.
 The SciPy peer is timed over `--scipy-hours` hours and extrapolated to a season (it is linear in time).
@@ -22,7 +22,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..")  # the repository root
+sys.path.insert(0, ROOT)
+
+from benchmarks import RESULTS  # noqa: E402
 
 
 def season_fn(env, params, steps):
@@ -44,7 +47,7 @@ def season_fn(env, params, steps):
 
 def scipy_reference(env, params, hours, method="RK45", rtol=1e-6, hour0=0, y0=None, key=None):
     """(seconds, trajectory) of the SciPy reference over `hours` from the season start (or y0 at hour0)."""
-    sys.path.insert(0, os.path.join(HERE, "..", "tests"))
+    sys.path.insert(0, os.path.join(ROOT, "tests"))
     from greenhouse_reference import reference_run
 
     key = jax.random.key(0) if key is None else key
@@ -126,7 +129,7 @@ def main() -> None:
     ap.add_argument("--smoke", action="store_true")
     ap.add_argument("--hlo-stats", action="store_true",
                     help="also count the kernels XLA emits for one hour step of 1024 greenhouses (what to profile)")
-    ap.add_argument("--out", default=os.path.join(HERE, "results"))
+    ap.add_argument("--out", default=RESULTS)
     ap.add_argument("--tag", default=None)
     ap.add_argument("--substeps", type=int, nargs="+", default=[12],
                     help="RK4 sub-steps per hour to measure (the env's constructor argument; default 12)")

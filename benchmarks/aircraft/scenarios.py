@@ -12,8 +12,8 @@ shifted previous plan as warm start (the first plan from the pursuit pilot's rol
 `aircraft_mpc_<device>.{md,json}` and, where matplotlib exists, one PNG per nominal scenario (3-D and top-down
 trajectories of aircraft and target, controls over time) to `--out`.
 
-    python benchmarks/aircraft_scenarios.py                 # CPU: a few minutes
-    python benchmarks/aircraft_scenarios.py --smoke         # tiny planner, 2 perturbations: < 1 min
+    python benchmarks/aircraft/scenarios.py                 # CPU: a few minutes
+    python benchmarks/aircraft/scenarios.py --smoke         # tiny planner, 2 perturbations: < 1 min
 """
 
 from __future__ import annotations
@@ -28,8 +28,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", ".."))
 
+from benchmarks import RESULTS  # noqa: E402
 from jaxrl_ag.algos.baselines import (  # noqa: E402
     AIRCRAFT_MPC,
     aircraft_mpc,
@@ -161,12 +162,12 @@ def plot_scenario(path, name, desc, runs):
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results"))
+    ap.add_argument("--out", default=RESULTS)
     ap.add_argument("--smoke", action="store_true", help="16 samples x 1 iteration, 2 perturbations, 200 steps")
     ap.add_argument("--samples", type=int, default=AIRCRAFT_MPC["num_samples"])
     ap.add_argument("--iterations", type=int, default=AIRCRAFT_MPC["iterations"])
     ap.add_argument("--learned", default=None, metavar="STEM",
-                    help="a stored pilot (STEM.msgpack + STEM.json, benchmarks/aircraft_learned.py): a learned column")
+                    help="a stored pilot (STEM.msgpack + STEM.json, benchmarks/aircraft/learned.py): a learned column")
     args = ap.parse_args(argv)
     os.makedirs(args.out, exist_ok=True)
     env = AircraftEnv()
@@ -230,7 +231,7 @@ def main(argv=None) -> int:
              "Cost = -(return): the pilot model (distance, input change, fuel, non-level flight) summed until "
              f"capture (radius {base.capture_radius:.0f} m) or {max_steps} s. Kind: the thesis's two kinds "
              "(fine-tuning, larger distance) or ours; every initial condition is ours (the thesis's are missing "
-             "from our copy). Written by `python benchmarks/aircraft_scenarios.py`.", "",
+             "from our copy). Written by `python benchmarks/aircraft/scenarios.py`.", "",
              "| scenario | kind (whose) | MPC (ours) cost | capt. | time s | MPC plain (thesis) cost | capt. | "
              "time s | pursuit cost | capt. | time s |" + (" learned cost | capt. | time s |" if args.learned else ""),
              "|---|---|---:|:---:|---:|---:|:---:|---:|---:|:---:|---:|" + ("---:|:---:|---:|" if args.learned else "")]

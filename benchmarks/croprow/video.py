@@ -1,8 +1,8 @@
 """Short video of the crop-row robot from MuJoCo's renderer (needs an OpenGL backend: MUJOCO_GL=egl on a GPU
 machine, or OSMesa on a headless CPU box; without either MuJoCo cannot create a context and this script says so).
 
-    MUJOCO_GL=egl python benchmarks/croprow_video.py --out benchmarks/results
-    apt-get install libosmesa6 && MUJOCO_GL=osmesa PYOPENGL_PLATFORM=osmesa python benchmarks/croprow_video.py
+    MUJOCO_GL=egl python benchmarks/croprow/video.py --out benchmarks/results
+    apt-get install libosmesa6 && MUJOCO_GL=osmesa PYOPENGL_PLATFORM=osmesa python benchmarks/croprow/video.py
 
 Drives the wheeled robot with the GT PID for `--seconds` on one field, exports the scene once with
 `CropRow.to_mjcf` (the robot as a free body), and renders a chase-camera frame per control step by
@@ -13,19 +13,23 @@ writing the robot's pose into qpos. Writes `croprow_video.gif` (PIL; ~10 fps, 32
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 import jax
 import numpy as np
 
-from jaxrl_ag.algos.croprow_pid import PIDGains, gt_pid
-from jaxrl_ag.envs.croprow.env import CropRow
-from jaxrl_ag.envs.croprow.mjcf import _quat_zyx
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # the repository root
+
+from benchmarks import RESULTS  # noqa: E402
+from jaxrl_ag.algos.croprow_pid import PIDGains, gt_pid  # noqa: E402
+from jaxrl_ag.envs.croprow.env import CropRow  # noqa: E402
+from jaxrl_ag.envs.croprow.mjcf import _quat_zyx  # noqa: E402
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--out", type=Path, default=Path(__file__).resolve().parent / "results")
+    ap.add_argument("--out", type=Path, default=Path(RESULTS))
     ap.add_argument("--seconds", type=float, default=8.0)
     ap.add_argument("--seed", type=int, default=3)
     args = ap.parse_args(argv)

@@ -9,7 +9,7 @@ the official protocol (`tdmpc2.make_evaluate`, warm-started plans, no exploratio
 The bar: mean evaluation return >= `--bar` (uniform random forces keep the pole up 20-25 steps; 500 is
 the episode cap) with compile + training within `--budget-s` seconds of process CPU time.
 
-    python benchmarks/tdmpc2_cpu.py --seeds 0,1,2 --out benchmarks/results/tdmpc2_cpu
+    python benchmarks/cartpole/tdmpc2_cpu.py --seeds 0,1,2 --out benchmarks/results/tdmpc2_cpu
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ import time
 import jax
 import numpy as np
 
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", ".."))
 
 from jaxrl_ag.algos import tdmpc2  # noqa: E402
 from jaxrl_ag.algos.common.config import to_dict  # noqa: E402

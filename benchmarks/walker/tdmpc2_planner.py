@@ -17,8 +17,8 @@ with random weights (the cost of a plan does not depend on their values). Report
   the matmul precision used (`--peak-tflops`, or the table below for the device found);
 - robots_at_10hz = plans_per_s / 10 (the crop row's control rate).
 
-    python benchmarks/tdmpc2_planner.py --out benchmarks/results/tdmpc2_planner            # GPU: 1M, 5M
-    python benchmarks/tdmpc2_planner.py --presets cpu-small --envs 1,4,16 --out /tmp/plan  # a CPU check
+    python benchmarks/walker/tdmpc2_planner.py --out benchmarks/results/tdmpc2_planner            # GPU: 1M, 5M
+    python benchmarks/walker/tdmpc2_planner.py --presets cpu-small --envs 1,4,16 --out /tmp/plan  # a CPU check
 
 float32 matmuls on an NVIDIA GPU run as TF32 under JAX's default precision, so their peak is the TF32 one.
 """
@@ -36,7 +36,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", ".."))
 
 from jaxrl_ag.algos.common.loop import COMPILER_OPTIONS  # noqa: E402
 from jaxrl_ag.algos.tdmpc2 import Config  # noqa: E402

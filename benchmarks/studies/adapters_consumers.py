@@ -1,7 +1,7 @@
 """Third-party trainers on the jaxrl_ag adapters, each for a short but real budget.
 
-    python benchmarks/adapters_consumers.py            # writes benchmarks/results/adapters_consumers.txt
-    python benchmarks/adapters_consumers.py --quick    # tiny budgets (smoke run)
+    python benchmarks/studies/adapters_consumers.py            # writes benchmarks/results/adapters_consumers.txt
+    python benchmarks/studies/adapters_consumers.py --quick    # tiny budgets (smoke run)
 
 - Stable-Baselines3 PPO on `to_gymnasium(cartpole)` (single env, NumPy), evaluated on 10 episodes.
 - Gymnasium vector throughput: `to_gymnasium(cartpole, num_envs=N)` against Gymnasium's own
@@ -26,10 +26,13 @@ from pathlib import Path
 import jax
 import numpy as np
 
-import jaxrl_ag
-from jaxrl_ag.core.adapters import to_brax, to_gymnasium, to_gymnax
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # the repository root
 
-RESULTS = Path(__file__).parent / "results" / "adapters_consumers.txt"
+import jaxrl_ag  # noqa: E402
+from benchmarks import RESULTS as RESULTS_DIR  # noqa: E402
+from jaxrl_ag.core.adapters import to_brax, to_gymnasium, to_gymnax  # noqa: E402
+
+RESULTS = Path(RESULTS_DIR) / "adapters_consumers.txt"
 
 
 def sb3_ppo(total: int) -> dict:
@@ -167,7 +170,7 @@ def main() -> None:
         "brax PPO on to_brax('cartpole-continuous')": lambda: brax_ppo(8192 if q else 300_000),
     }
     lines = [
-        f"# benchmarks/adapters_consumers.py{' --quick' if q else ''}  ({time.strftime('%Y-%m-%d %H:%M:%S')})",
+        f"# benchmarks/studies/adapters_consumers.py{' --quick' if q else ''}  ({time.strftime('%Y-%m-%d %H:%M:%S')})",
         f"# {platform.platform()}, python {platform.python_version()}, {os.cpu_count()} CPU cores, "
         f"jax {jax.__version__} ({jax.default_backend()})",
         "# " + ", ".join(f"{p} {version(p)}" for p in ("gymnasium", "gymnax", "rejax", "brax", "stable-baselines3")),

@@ -38,12 +38,12 @@ before `--deadline-s` (process seconds) is skipped and listed. `--merge A.json B
 runs of one card.
 
     # one 10-minute GPU command at a 60 s budget per learner:
-    python benchmarks/walker_training.py --out benchmarks/results --budget-s 60
+    python benchmarks/walker/training.py --out benchmarks/results --budget-s 60
     # 300 s (5-minute) budgets: one learner per command, then a merge
-    python benchmarks/walker_training.py --out /tmp/w-td3 --budget-s 300 --algos td3 --peers none
-    python benchmarks/walker_training.py --merge /tmp/w-*/*.json --out benchmarks/results
+    python benchmarks/walker/training.py --out /tmp/w-td3 --budget-s 300 --algos td3 --peers none
+    python benchmarks/walker/training.py --merge /tmp/w-*/*.json --out benchmarks/results
     # a CPU: every learner at tiny sizes (ours on cartpole-continuous, the peers on brax's `fast`)
-    python benchmarks/walker_training.py --smoke --out /tmp/walker-smoke
+    python benchmarks/walker/training.py --smoke --out /tmp/walker-smoke
 """
 
 from __future__ import annotations
@@ -66,7 +66,7 @@ from pathlib import Path
 from typing import Any
 
 # The repository after any PYTHONPATH entry (which may name another checkout of jaxrl_ag).
-sys.path.append(os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+sys.path.append(os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", ".."))
 
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
@@ -1119,7 +1119,7 @@ def main(argv: list[str] | None = None) -> None:
                 extra={"learning_starts": n},
             )
     except ValueError as e:
-        sys.exit(f"walker_training.py: error: {e}")
+        sys.exit(f"walker/training.py: error: {e}")
 
     device = jax.devices()[0]
     date = datetime.date.today().isoformat()

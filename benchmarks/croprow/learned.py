@@ -2,8 +2,8 @@
 LiDAR as the model-free row, beside the PID references, on held-out fields (the source: `seeds/004_*`,
 sec. 4.3-4.6, Table 1).
 
-    python benchmarks/croprow_learned.py --smoke --out /tmp/crl      # CPU: planar base, 20 m rows, minutes
-    python benchmarks/croprow_learned.py --out DIR --time-limit-s 120 \\
+    python benchmarks/croprow/learned.py --smoke --out /tmp/crl      # CPU: planar base, 20 m rows, minutes
+    python benchmarks/croprow/learned.py --out DIR --time-limit-s 120 \\
         --eval-settings noise:lidar_noise_std=0.02,lidar_dropout=0.05 --finetune-setting noise   # GPU
 
 Each run trains one seed in chunks of log intervals (the algorithm's `Loop`, as `jaxrl-ag train` runs it)
@@ -44,7 +44,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))  # this checkout's jaxrl_ag
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", ".."))
 
 DEFAULT_EVAL_SEED = 10**6
 INFO = ("completion", "row_distance", "distance", "collision_cause")

@@ -3,15 +3,15 @@ scenarios and the mass/drag/thrust sweep beside the pursuit pilot.
 
 Trains `--seeds` seeds at once with `TD3Config.PRESETS["aircraft"]` (the env's training scenarios: its reset
 distribution, which contains every named scenario's conditions but never the exact ones), then flies every
-seed's deterministic policy on every (perturbation x scenario) pair with `aircraft_scenarios.fly_all` (the
-same episodes, costs and capture rule as the MPC and pursuit rows). Writes `aircraft_learned_<tag>.json/.md`
+seed's deterministic policy on every (perturbation x scenario) pair with `fly_all` of
+`benchmarks/aircraft/scenarios.py` (the same episodes, costs and capture rule as the MPC and pursuit rows). Writes `aircraft_learned_<tag>.json/.md`
 and the best seed's policy (lowest summed nominal cost among the seeds with the most captures) as
 `aircraft_<algo>_<tag>.msgpack` + `.json` (`jaxrl_ag.algos.common.policy_file`) to `--out`;
-`aircraft_scenarios.py --learned STEM` and `aircraft_capacity.py --learned STEM` read it.
+`aircraft/scenarios.py --learned STEM` and `aircraft/capacity.py --learned STEM` read it.
 
-    python benchmarks/aircraft_learned.py --smoke                               # CPU, seconds
-    python benchmarks/aircraft_learned.py --seeds 1 --total-steps 200000        # CPU, minutes
-    python benchmarks/aircraft_learned.py --seeds 5 --num-envs 256 --total-steps 5000000 \\
+    python benchmarks/aircraft/learned.py --smoke                               # CPU, seconds
+    python benchmarks/aircraft/learned.py --seeds 1 --total-steps 200000        # CPU, minutes
+    python benchmarks/aircraft/learned.py --seeds 5 --num-envs 256 --total-steps 5000000 \\
         --updates-per-iter 32 --time-limit-s 480                                 # GPU
 """
 
@@ -25,8 +25,9 @@ import sys
 import jax
 import numpy as np
 
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))  # this checkout's jaxrl_ag
-sys.path.insert(0, os.path.dirname(__file__))  # train_chunks, aircraft_scenarios
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", ".."))
+
+from benchmarks import RESULTS  # noqa: E402
 
 PURSUIT_SUM, MPC_SUM = 754.5, 786.5  # the reference rows' summed nominal cost (aircraft_mpc_cpu-2core.md)
 
@@ -42,8 +43,7 @@ def make_policy(algo: str, cfg):
 
 def fly(algo, cfg, policy_params, smoke: bool):
     """Totals of every (perturbation x scenario) episode for one seed's policy: numpy dict (perts, names)."""
-    from aircraft_scenarios import fly_all
-
+    from benchmarks.aircraft.scenarios import fly_all
     from jaxrl_ag.envs.aircraft import scenarios as sc
     from jaxrl_ag.envs.aircraft.env import AircraftEnv
 
@@ -58,8 +58,7 @@ def fly(algo, cfg, policy_params, smoke: bool):
 
 
 def main() -> None:
-    from train_chunks import train_seeds
-
+    from benchmarks.train_chunks import train_seeds
     from jaxrl_ag.algos import ddpg
     from jaxrl_ag.algos.common.policy_file import save_policy
     from jaxrl_ag.envs.aircraft import scenarios as sc
@@ -76,7 +75,7 @@ def main() -> None:
     ap.add_argument("--smoke", action="store_true")
     ap.add_argument("--vmap-seeds", action="store_true",
                     help="train the seeds in one vmap (default: one after another; see train_chunks.train_seeds)")
-    ap.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results"))
+    ap.add_argument("--out", default=RESULTS)
     ap.add_argument("--tag", default=None)
     args = ap.parse_args()
     over = {k: v for k, v in {"num_envs": args.num_envs, "total_steps": args.total_steps,
@@ -124,7 +123,7 @@ def main() -> None:
         lines.append(f"| {i}{' (best)' if i == best else ''} | {o['total_cost'][0].sum():.1f} | "
                      f"{int(o['captured'].sum())}/{o['captured'].size} | " + " | ".join(cells) + " |")
     lines += ["", "* = not captured. Best seed's policy: "
-              f"`{os.path.basename(stem)}.msgpack`. Regenerate: `python benchmarks/aircraft_learned.py "
+              f"`{os.path.basename(stem)}.msgpack`. Regenerate: `python benchmarks/aircraft/learned.py "
               f"{' '.join(sys.argv[1:])}`."]
     with open(os.path.join(args.out, f"aircraft_learned_{tag}.md"), "w") as f:
         f.write("\n".join(lines) + "\n")

@@ -8,16 +8,16 @@ actions, lamps on the grower's schedule). Columns: CUM-FW, CUM-DW [kg m^-2], net
 `greenhouse_table_<device>.md/.json` and `greenhouse_season_<device>.png` (climate, setpoints, actuators and
 harvest of the recipe and the MPC side by side) to `--out`.
 
-    python benchmarks/greenhouse_table.py                        # CPU: recipes on 4 years, MPC on 1 (~10 min)
-    python benchmarks/greenhouse_table.py --seeds 8 --no-mpc     # recipes on all 8 held-out years
-    python benchmarks/greenhouse_table.py --mpc-seeds 4 --mpc-replan 1   # the full MPC (GPU)
-    python benchmarks/greenhouse_table.py --smoke                # 3-day season, seconds
-    python benchmarks/greenhouse_table.py --no-mpc --learned benchmarks/results/policies/greenhouse_td3
+    python benchmarks/greenhouse/table.py                        # CPU: recipes on 4 years, MPC on 1 (~10 min)
+    python benchmarks/greenhouse/table.py --seeds 8 --no-mpc     # recipes on all 8 held-out years
+    python benchmarks/greenhouse/table.py --mpc-seeds 4 --mpc-replan 1   # the full MPC (GPU)
+    python benchmarks/greenhouse/table.py --smoke                # 3-day season, seconds
+    python benchmarks/greenhouse/table.py --no-mpc --learned benchmarks/results/policies/greenhouse_td3
                                                                  # + the learned row from a stored policy
 
-`--learned STEM` adds the row of a policy stored by `benchmarks/greenhouse_learned.py` (STEM.msgpack and
+`--learned STEM` adds the row of a policy stored by `benchmarks/greenhouse/learned.py` (STEM.msgpack and
 STEM.json, `jaxrl_ag.algos.common.policy_file`), flown on the same held-out years with the same humidity
-term (training it: `benchmarks/greenhouse_learned.py`).
+term (training it: `benchmarks/greenhouse/learned.py`).
 
 The MPC re-plans every `--mpc-replan` hours (24-h horizon, `--mpc-iters` Adam steps on the action sequence,
 started from the better of its shifted previous plan and the recipe's plan for the coming hours).
@@ -35,7 +35,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))  # this checkout's jaxrl_ag
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", ".."))
+
+from benchmarks import RESULTS  # noqa: E402
 
 SOURCE_TABLE_III = {  # source Table III (CUM-FW, CUM-DW), kg m^-2
     "Sonoma": (42.89, 0.727), "Human": (35.047, 1.017), "iGrow": (42.02, 1.241), "Croperators": (38.39, 1.119),
@@ -232,7 +234,7 @@ def main() -> None:
     ap.add_argument("--humidity-cost", type=float, default=0.0,
                     help="EUR m^-2 per hour above 95 %% RH (economics.HUMIDITY_COST_ON = 0.4; default 0: off)")
     ap.add_argument("--smoke", action="store_true", help="3-day season, small MPC")
-    ap.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results"))
+    ap.add_argument("--out", default=RESULTS)
     ap.add_argument("--tag", default=None)
     ap.add_argument("--unroll", choices=["auto", "0", "1"], default="auto",
                     help="unroll the sub-step and RK4-stage loops (auto: on GPU/TPU; fewer, larger kernels there)")
@@ -310,7 +312,7 @@ def main() -> None:
     lines += ["", "Source Table III (their closed simulator, one season): " + ", ".join(
         f"{k} {v[0]:.2f} / {v[1]:.3f}" for k, v in SOURCE_TABLE_III.items()) + " (CUM-FW / CUM-DW kg m^-2).", "",
         "+- is the standard deviation over weather years; wall s includes compilation. Regenerate: "
-        f"`python benchmarks/greenhouse_table.py{' --smoke' if args.smoke else ''}"
+        f"`python benchmarks/greenhouse/table.py{' --smoke' if args.smoke else ''}"
         f"{f' --humidity-cost {args.humidity_cost}' if args.humidity_cost else ''}"
         f"{' --no-mpc' if args.no_mpc else ''}{(' --learned ' + ' '.join(args.learned)) if args.learned else ''}`."]
     with open(stem + ".md", "w") as f:

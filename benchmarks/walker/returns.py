@@ -8,7 +8,7 @@ swamped by the return's spread (std ~5.7 around a mean ~1.6 over random episodes
 relative difference (tests/test_walker.py asserts <= 5% on 100 episodes), the share of episodes ending on
 the same step and the per-episode differences.
 
-    python benchmarks/walker_returns.py --out benchmarks/results            # CPU, minutes
+    python benchmarks/walker/returns.py --out benchmarks/results            # CPU, minutes
 """
 
 from __future__ import annotations
@@ -22,8 +22,8 @@ import time
 import jax
 import numpy as np
 
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "tests"))
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", ".."))
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "tests"))
 
 import jaxrl_ag  # noqa: E402
 from jaxrl_ag.core import AutoReset  # noqa: E402

@@ -9,8 +9,8 @@ the 128-episode evaluation are all in it), with the process's CPU time (user + s
 the 1-minute load average before and after: on a shared machine the wall-clock includes other people's
 work, the CPU time much less so. Runs go one after another, never in parallel.
 
-    python benchmarks/ddpg_cartpole.py --out benchmarks/results/ddpg_cartpole_cpu --seeds 3
-    python benchmarks/ddpg_cartpole.py --out /tmp/ddpg_tiny --tiny      # seconds: a smoke run of the script
+    python benchmarks/cartpole/ddpg.py --out benchmarks/results/ddpg_cartpole_cpu --seeds 3
+    python benchmarks/cartpole/ddpg.py --out /tmp/ddpg_tiny --tiny      # seconds: a smoke run of the script
 
 `--spread N --key K` adds, per algorithm, N seeds (`jax.random.split(jax.random.key(K), N)`) vmapped in one
 jitted run of the defaults (or of `--set NAME=VALUE` overrides): the final evaluation of each seed, the
@@ -32,7 +32,7 @@ import time
 
 import numpy as np
 
-ROOT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..")
+ROOT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..")  # the repository root
 BAR_RETURN = 475.0  # Gymnasium's CartPole-v1 reward_threshold
 BAR_WALL_S = 180.0
 

@@ -5,7 +5,7 @@ methods: 16 seeds trained in one `jit(vmap(train))` with the library defaults, e
 evaluated on `--episodes` episodes; references: `--episodes` episodes. Writes
 `benchmarks/results/cartpole_table_<tag>.{md,json}`.
 
-    python benchmarks/cartpole_table.py                 # CPU: takes a few minutes
+    python benchmarks/cartpole/table.py                 # CPU: takes a few minutes
 """
 
 from __future__ import annotations
@@ -18,8 +18,9 @@ import time
 
 import jax
 
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", ".."))
 
+from benchmarks import RESULTS  # noqa: E402
 from benchmarks.training import DEFAULTS, run_ours  # noqa: E402
 from jaxrl_ag.runs import evaluate_reference  # noqa: E402
 
@@ -38,7 +39,7 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--episodes", type=int, default=1000)
     p.add_argument("--seeds", type=int, default=16)
-    p.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results"))
+    p.add_argument("--out", default=RESULTS)
     p.add_argument("--tag", default=None)
     p.add_argument("--overwrite", action="store_true")
     args = p.parse_args(argv)
@@ -81,7 +82,7 @@ def main(argv=None) -> int:
         lines.append(f"| {LABELS[name]} | {seed_txt} | {ours} | {solved} | {steps} | {train} |")
     lines += ["", f"Learned methods: {args.seeds} seeds trained in one jit(vmap(train)), each final greedy policy "
               f"evaluated on {args.episodes} episodes; references: {args.episodes} episodes. "
-              "Regenerate: `python benchmarks/cartpole_table.py`."]
+              "Regenerate: `python benchmarks/cartpole/table.py`."]
     os.makedirs(args.out, exist_ok=True)
     with open(md_path, "w") as f:
         f.write("\n".join(lines) + "\n")

@@ -1,7 +1,7 @@
 """MJX solver settings of the Control Suite ports against MuJoCo C (dm_control), step for step.
 
-    python benchmarks/dmc_solver.py --out benchmarks/results/dmc_solver_cpu
-    python benchmarks/dmc_solver.py --tasks walker-walk --settings 100:50,4:8,2:5 --steps 200 --out /tmp/s
+    python benchmarks/walker/dmc_solver.py --out benchmarks/results/dmc_solver_cpu
+    python benchmarks/walker/dmc_solver.py --tasks walker-walk --settings 100:50,4:8,2:5 --steps 200 --out /tmp/s
 
 For each task it records dm_control trajectories (`jaxrl_ag.envs.dmc.reference.suite_rollout`: uniform
 random actions, held 1 and 5 agent steps, `--seeds` seeds of `--steps` agent steps each, and with
@@ -30,9 +30,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-import jaxrl_ag
-from jaxrl_ag.envs.dmc.base import DMCState
-from jaxrl_ag.envs.dmc.reference import suite_rollout
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # the repository root
+
+import jaxrl_ag  # noqa: E402
+from jaxrl_ag.envs.dmc.base import DMCState  # noqa: E402
+from jaxrl_ag.envs.dmc.reference import suite_rollout  # noqa: E402
 
 DEFAULT_SETTINGS = {
     "pendulum-swingup": [(1, 1)],  # no constraint ever exists: the solver never runs

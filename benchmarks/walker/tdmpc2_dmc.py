@@ -19,8 +19,8 @@ A job with a wall-clock budget: `--time-limit-s T` stops after the last chunk th
 the same command with `--resume` continues from it (same config, seeds and keys: the result is the one an
 uncut run gives, the compiled program being the same). Envs already finished in the JSON are skipped.
 
-    python benchmarks/tdmpc2_dmc.py --out benchmarks/results/tdmpc2_dmc            # GPU: 3 tasks, 3 seeds, 100k
-    python benchmarks/tdmpc2_dmc.py --envs pendulum-swingup --preset tiny --steps 400 --seeds 2 --evals 2 \\
+    python benchmarks/walker/tdmpc2_dmc.py --out benchmarks/results/tdmpc2_dmc            # GPU: 3 tasks, 3 seeds, 100k
+    python benchmarks/walker/tdmpc2_dmc.py --envs pendulum-swingup --preset tiny --steps 400 --seeds 2 --evals 2 \\
         --eval-episodes 2 --out /tmp/dmc                                             # a CPU check
 """
 
@@ -38,14 +38,15 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", ".."))
 
+from benchmarks import RESULTS  # noqa: E402
 from jaxrl_ag.algos import tdmpc2  # noqa: E402
 from jaxrl_ag.algos.common.config import to_dict  # noqa: E402
 from jaxrl_ag.algos.common.loop import COMPILER_OPTIONS  # noqa: E402
 from jaxrl_ag.runs import parse_overrides  # noqa: E402
 
-OFFICIAL_DIR = os.path.join(os.path.dirname(__file__), "results", "tdmpc2_official")
+OFFICIAL_DIR = os.path.join(RESULTS, "tdmpc2_official")
 
 
 def official_curve(env: str) -> dict[int, dict[int, float]] | None:

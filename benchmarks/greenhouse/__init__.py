@@ -1,0 +1,1 @@
+"""The greenhouse benchmarks: seasons/s, the season table and the learned growers."""

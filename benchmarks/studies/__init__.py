@@ -1,0 +1,1 @@
+"""The sweeps and profiles that decided a setting the library now has (see ../README.md)."""
