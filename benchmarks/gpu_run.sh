@@ -81,7 +81,7 @@ lidar-blocks() {  # the Pallas LiDAR: its mj_ray tests on the GPU, then the thro
   m=${m:-tiered}
   echo "== best swept: mode $m, shapes ${shapes:-(module defaults)}"
   local jobs=${BLOCKS_JOBS:-lidar:8192,lidar:8192:atomic,lidar:32768:MODE,env_batch:8192:MODE,env_batch:32768:MODE,env_batch:1024:MODE,env_batch:8192:MODE:planar,mjx_ray:1024,env_batch:8192,env:8192:MODE}
-  step ${CROPROW_LIMIT:-300} python3 benchmarks/croprow_throughput.py --out "$RES" --tag "$TAG-pallas" $shapes \
+  step ${CROPROW_LIMIT:-300} python3 benchmarks/croprow/throughput.py --out "$RES" --tag "$TAG-pallas" $shapes \
     --jobs ${jobs//MODE/$m}  # MODE: the swept mode
 }
 lidar-hlo() {  # the LiDAR scan's kernels, output sizes and time (which per-test arrays hit memory)
@@ -99,15 +99,15 @@ lidar-blocks-sweep() {  # the "atomic" kernels' launch shapes beside tiered, eac
   done
 }
 training-hlo() { step 90 python3 benchmarks/studies/training_hlo.py --algos ppo,dqn --dump "$RES/hlo"; }
-cartpole-table() { step 150 python3 benchmarks/cartpole_table.py --out "$RES" --tag "$TAG" --overwrite; }
-aircraft() { step 90 python3 benchmarks/aircraft_capacity.py --out "$RES"; }
+cartpole-table() { step 150 python3 benchmarks/cartpole/table.py --out "$RES" --tag "$TAG" --overwrite; }
+aircraft() { step 90 python3 benchmarks/aircraft/capacity.py --out "$RES"; }
 greenhouse() {
-  step ${GH_LIMIT:-200} python3 benchmarks/greenhouse_throughput.py --sizes ${GH_SIZES:-1024 16384 100000 131072} \
+  step ${GH_LIMIT:-200} python3 benchmarks/greenhouse/throughput.py --sizes ${GH_SIZES:-1024 16384 100000 131072} \
     --substeps ${GH_SUBSTEPS:-12} --repeats ${GH_REPEATS:-2} --hlo-stats --out "$RES"
 }
-croprow() { step ${CROPROW_LIMIT:-200} python3 benchmarks/croprow_throughput.py --out "$RES" ${CROPROW_JOBS:+--jobs $CROPROW_JOBS}; }
+croprow() { step ${CROPROW_LIMIT:-200} python3 benchmarks/croprow/throughput.py --out "$RES" ${CROPROW_JOBS:+--jobs $CROPROW_JOBS}; }
 croprow-auto() {  # the default LiDAR mode (no keyword) against the explicit "atomic" one, same run
-  step ${CROPROW_AUTO_LIMIT:-150} python3 benchmarks/croprow_throughput.py --out "$RES" --tag "$TAG-auto" \
+  step ${CROPROW_AUTO_LIMIT:-150} python3 benchmarks/croprow/throughput.py --out "$RES" --tag "$TAG-auto" \
     --jobs ${CROPROW_AUTO_JOBS:-env:32768:auto,env:32768:atomic,env:32768:auto}
 }
 croprow-profile() {  # the env step split into physics, LiDAR, reset, contact
@@ -137,23 +137,23 @@ walker-tests() {  # the walker against Gymnasium's MuJoCo C env, on the GPU (TF3
   step ${WALKER_TEST_LIMIT:-150} python3 -m pytest -q -p no:cacheprovider tests/test_walker.py -k "one_step or model"
 }
 walker-training() {  # ours TD3 and DDPG on walker, rejax TD3 and brax SAC on brax walker2d; needs .whl_brax
-  step ${WALKER_LIMIT:-590} python3 benchmarks/walker_training.py --out "$RES" --budget-s ${WALKER_BUDGET:-60} \
+  step ${WALKER_LIMIT:-590} python3 benchmarks/walker/training.py --out "$RES" --budget-s ${WALKER_BUDGET:-60} \
     ${WALKER_ARGS:-}
 }
 tdmpc2-planner() {  # TD-MPC2's MPPI plans/s at 1, 256, 4,096 envs for the 1M and 5M models, bf16 and TF32
-  step ${PLANNER_LIMIT:-220} python3 benchmarks/tdmpc2_planner.py --presets ${PLANNER_PRESETS:-1M,5M} \
+  step ${PLANNER_LIMIT:-220} python3 benchmarks/walker/tdmpc2_planner.py --presets ${PLANNER_PRESETS:-1M,5M} \
     --dtypes ${PLANNER_DTYPES:-bfloat16,float32} --envs ${PLANNER_ENVS:-1,256,4096} --repeats 5 --out "$RES"
 }
 tdmpc2-dmc() {  # TD-MPC2 on the Control Suite tasks at 100k agent steps, 3 seeds, beside the official CSVs
-  step ${DMC_LIMIT:-590} python3 benchmarks/tdmpc2_dmc.py --envs ${DMC_ENVS:-pendulum-swingup,cartpole-swingup,walker-walk} \
+  step ${DMC_LIMIT:-590} python3 benchmarks/walker/tdmpc2_dmc.py --envs ${DMC_ENVS:-pendulum-swingup,cartpole-swingup,walker-walk} \
     --seeds 3 --time-limit-s $(( ${DMC_LIMIT:-590} - 20 )) --out "$RES/tdmpc2_dmc" ${DMC_ARGS:-}
 }
 greenhouse-learned() {  # TD3 growers, 5 seeds at once, evaluated on held-out weather years (humidity term off, on)
-  step ${GH_LEARNED_LIMIT:-560} python3 benchmarks/greenhouse_learned.py --seeds 5 --eval-years 8 \
+  step ${GH_LEARNED_LIMIT:-560} python3 benchmarks/greenhouse/learned.py --seeds 5 --eval-years 8 \
     --humidity-cost ${GH_HUMIDITY:-0 0.4} --time-limit-s ${GH_TRAIN_S:-150} --out "$RES/greenhouse_learned"
 }
 croprow-learned() {  # TD-MPC2 (LiDAR, ground truth) and PPO (LiDAR) on held-out crop-row fields; transfer, fine-tuning
-  step ${CRL_LIMIT:-530} python3 benchmarks/croprow_learned.py --out "$RES/croprow_learned" \
+  step ${CRL_LIMIT:-530} python3 benchmarks/croprow/learned.py --out "$RES/croprow_learned" \
     --runs ${CRL_RUNS:-tdmpc2:croprow-gt,tdmpc2:croprow,ppo:croprow,tdmpc2:croprow:encoder=mlp} \
     --time-limit-s ${CRL_TRAIN_S:-50} --chunks ${CRL_CHUNKS:-4} --eval-episodes ${CRL_EPISODES:-100} \
     --eval-max-steps ${CRL_MAX_STEPS:-2400} --eval-settings ${CRL_SETTINGS:-noise:lidar_noise_std=0.02,lidar_dropout=0.05} \

@@ -713,7 +713,7 @@ def test_gt_pid_completes_short_rows(planar_gt):
     assert comp.all()
 
 
-@pytest.mark.slow  # 30 s of LiDAR driving; benchmarks/croprow_pid_table.py runs 100 fields
+@pytest.mark.slow  # 30 s of LiDAR driving; benchmarks/croprow/pid_table.py runs 100 fields
 def test_lidar_pid_keeps_the_lane_for_30_s():
     """Closed loop from the LiDAR alone: the row-line PD keeps 4 robots (4 fields, rough soil, starts 0.05 m off
     the centre line and turned 0.1 rad, alternating sides) in the lane for 300 steps (30 s) at ~v_ref; open-loop

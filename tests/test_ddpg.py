@@ -2,7 +2,7 @@
 equals a NumPy transcription, the Ornstein-Uhlenbeck exploration has its stationary variance and restarts
 with each episode, s' is the final observation through terminations and truncations, and TD3 updates its
 actor and targets every `policy_delay` critic updates. Budgets are CPU-sized; the full runs are in
-benchmarks/ddpg_cartpole.py."""
+benchmarks/cartpole/ddpg.py."""
 
 import chex
 import jax

@@ -39,9 +39,9 @@ BATCH = 32  # the compiled batch: states compared per task, envs per episode loo
 # Step-for-step tolerances (absolute) on (orientations/positions/heights, velocities, summed reward).
 # Float32 physics from the same float64 state differs from MuJoCo C by ~1e-6 relative per physics step:
 # pendulum (no constraints) keeps that; cartpole (RK4) too, except in its rail's stiff soft limit, which
-# amplifies the round-off to 1.6e-4 m/s (largest of 756 states, benchmarks/dmc_solver.py). The
+# amplifies the round-off to 1.6e-4 m/s (largest of 756 states, benchmarks/walker/dmc_solver.py). The
 # walker's 20 physics steps through contacts and joint limits, solved by MJX's Newton solver at its cap
-# (8 iterations x 8 line-search steps, where 4 x 8 lose agreement: benchmarks/dmc_solver.py,
+# (8 iterations x 8 line-search steps, where 4 x 8 lose agreement: benchmarks/walker/dmc_solver.py,
 # docs/envs/dmc.md), reach MuJoCo C's result to ~4e-5 in positions and ~5e-4 rad/s in velocities on the
 # recorded states; a state whose contacts switch within float32's round-off can differ more (one of 1,000
 # by 0.85 rad/s), which these fixed states do not contain.

@@ -53,7 +53,7 @@ def test_float32_step_matches_float64_solve_ivp(midseason):
     rows = np.asarray(ENV.weather_at(wkey, jnp.asarray(times), PARAMS).stack(), np.float64)
     ref = reference_run(y0, start, hours, rows, PARAMS, ENV.dt)
     ours = np.asarray(ys[start:start + hours], np.float64)
-    # Harvested dry weight over the window (a whole season: benchmarks/greenhouse_throughput.py --accuracy).
+    # Harvested dry weight over the window (a whole season: benchmarks/greenhouse/throughput.py --accuracy).
     dw_ours = float(tot[start + hours - 1, 0] - tot[start - 1, 0])
     dw_ref = float(ref[-1, 9])
     assert dw_ref > 1e-3, "the window should include harvest"
@@ -283,7 +283,7 @@ def test_closed_cold_greenhouse_keeps_co2_positive():
     assert ppm.min() > 10.0 and ppm.max() < 2000.0
 
 
-@pytest.mark.slow  # 48 h of gradient MPC; benchmarks/greenhouse_table.py runs whole seasons
+@pytest.mark.slow  # 48 h of gradient MPC; benchmarks/greenhouse/table.py runs whole seasons
 def test_gradient_mpc_beats_the_recipe_over_48_h():
     """The MPC reference's planner (GradientMPC on the true model, recipe warm start, crop terminal value), cut
     to a 6-h horizon and 5 Adam steps, re-planning every hour for 48 h from day 30 of 4 recipe seasons (4

@@ -161,7 +161,7 @@ def aircraft_pursuit(params: Any, state: Any, key: jax.Array) -> jax.Array:
     most +-30 deg), and sets the throttle to close at d / 10 s faster than the target (at least 30,
     at most 400 m/s). A ground guard never descends faster than reaches 300 m in 15 s, climbs below
     600 m and banks at most 60 deg below 1.5 km. It captures the target in all 80 episodes of
-    benchmarks/aircraft_scenarios.py (8 scenarios x 10 parameter perturbations).
+    benchmarks/aircraft/scenarios.py (8 scenarios x 10 parameter perturbations).
     """
     from jaxrl_ag.envs.aircraft import dynamics as dyn
 

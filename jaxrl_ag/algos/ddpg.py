@@ -153,7 +153,7 @@ _GREENHOUSE = {
 
 # The aircraft (`../shared/reference/seeds/001_*`, Seppälä 2021: a DDPG pilot; our copy of the
 # thesis lacks its hyperparameters except the best actor's size, about 100,000 parameters, ch.
-# 6.1.1): the actor 256-256-128 (104k parameters, the MLP that benchmarks/aircraft_capacity.py
+# 6.1.1): the actor 256-256-128 (104k parameters, the MLP that benchmarks/aircraft/capacity.py
 # times), critics 256-256; CleanRL's MuJoCo TD3 settings otherwise (Adam 3e-4, batch 256, tau 0.005,
 # exploration 0.1), 16 envs x 8 updates per vector step (update-to-data 0.5), a 300,000-transition
 # replay, 10,000 random steps [design].
@@ -320,7 +320,7 @@ class TD3Config(DDPGConfig):
     and the targets updated every second critic update, and target policy smoothing with noise 0.2
     clipped to 0.5 (sec. 5.3 / 6.1 of the paper). The other defaults are DDPGConfig's, rejax's
     Pendulum TD3 as it is: tau 0.05 and constant learning rates (15 of 16 seeds at >= 475 with them
-    at 40,000 steps, `benchmarks/ddpg_cartpole.py --spread 16`)."""
+    at 40,000 steps, `benchmarks/cartpole/ddpg.py --spread 16`)."""
 
     PRESETS: ClassVar[dict[str, dict[str, Any]]] = {"tiny": _TINY, "mujoco": _MUJOCO,
                                                     "greenhouse": _GREENHOUSE,

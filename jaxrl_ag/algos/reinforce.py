@@ -39,7 +39,7 @@ class Config(C.OnPolicyConfig):
     `max_steps`).
     Defaults for CartPole-v1: rollouts of exactly one episode in each of 64 envs (the seed's average
     over N sampled episodes), 100 of them, an annealed lr of 1e-2, normalised advantages
-    (`benchmarks/cartpole_table.py` regenerates the seed's table with them)."""
+    (`benchmarks/cartpole/table.py` regenerates the seed's table with them)."""
 
     # `tiny`: the smallest run that exercises every piece, for episodes of up to 500 steps
     # (CartPole).

@@ -22,7 +22,7 @@ Solver settings: the suite's XML asks for MuJoCo's Newton solver with 100 iterat
 line-search steps. In MJX the line search is a fixed-length scan (under `vmap` all its steps run)
 and the Newton loop runs until every env of the batch has converged, so each task caps both
 (`SOLVER`), at the smallest caps measured to keep float32's agreement with MuJoCo C
-(benchmarks/dmc_solver.py, docs/envs/dmc.md).
+(benchmarks/walker/dmc_solver.py, docs/envs/dmc.md).
 """
 
 from __future__ import annotations

@@ -6,7 +6,7 @@ TD-MPC2's wrapper does (each action `action_repeat` times, rewards summed) and r
 agent step, the state our `DMCState` holds (`qpos`, `qvel`, `qacc_warmstart`, its observation), then
 the action and what followed: the flattened observation and the summed reward. Feeding the recorded
 state and action to our `step` must give the recorded observation and reward (tests/test_dmc.py,
-benchmarks/dmc_solver.py). `suite_resets` samples the suite's reset distribution.
+benchmarks/walker/dmc_solver.py). `suite_resets` samples the suite's reset distribution.
 """
 
 from __future__ import annotations
