@@ -4,10 +4,10 @@ scenarios and the mass/drag/thrust sweep beside the pursuit pilot.
 Trains `--seeds` seeds at once with `TD3Config.PRESETS["aircraft"]` (the env's training scenarios: its reset
 distribution, which contains every named scenario's conditions but never the exact ones), then flies every
 seed's deterministic policy on every (perturbation x scenario) pair with `fly_all` of
-`benchmarks/aircraft/scenarios.py` (the same episodes, costs and capture rule as the MPC and pursuit rows). Writes `aircraft_learned_<tag>.json/.md`
-and the best seed's policy (lowest summed nominal cost among the seeds with the most captures) as
-`aircraft_<algo>_<tag>.msgpack` + `.json` (`jaxrl_ag.algos.common.policy_file`) to `--out`;
-`aircraft/scenarios.py --learned STEM` and `aircraft/capacity.py --learned STEM` read it.
+`benchmarks/aircraft/scenarios.py` (the same episodes, costs and capture rule as the MPC and pursuit rows).
+Writes `aircraft_learned_<tag>.json/.md` and the best seed's policy (lowest summed nominal cost among the
+seeds with the most captures) as `aircraft_<algo>_<tag>.msgpack` + `.json` (`jaxrl_ag.algos.common.policy_file`)
+to `--out`; `aircraft/scenarios.py --learned STEM` and `aircraft/capacity.py --learned STEM` read it.
 
     python benchmarks/aircraft/learned.py --smoke                               # CPU, seconds
     python benchmarks/aircraft/learned.py --seeds 1 --total-steps 200000        # CPU, minutes
