@@ -55,7 +55,7 @@ def scipy_reference(env, params, hours, method="RK45", rtol=1e-6, hour0=0, y0=No
     if y0 is None:
         y0 = np.asarray(s.y, np.float64)
     times = (hour0 * 3600.0 + env.dt * np.arange(hours * env.substeps + 1)).astype(np.float32)
-    rows = np.asarray(env.weather_at(s.wkey, jnp.asarray(times), params), np.float64)
+    rows = np.asarray(env.weather_at(s.wkey, jnp.asarray(times), params).stack(), np.float64)
     t0 = time.perf_counter()
     traj = reference_run(y0, hour0, hours, rows, params, env.dt, method=method, rtol=rtol)
     return time.perf_counter() - t0, traj
