@@ -15,6 +15,7 @@ import json
 import os
 import platform
 import shutil
+import sys
 import time
 import warnings
 from collections.abc import Sequence
@@ -168,7 +169,9 @@ def train(
         raise ValueError(f"checkpoint_every must be >= 1, got {checkpoint_every}")
     if (checkpoint_every or resume) and out is None:
         raise ValueError("checkpoints need a run directory (--out)")
-    if seeds == 1 and not cfg.progress:
+    if seeds == 1 and not cfg.progress and sys.stderr.isatty():
+        # a bar only for a person watching (a host callback also keeps the program out of JAX's
+        # persistent compilation cache)
         cfg = dataclasses.replace(cfg, progress=True)
     if resume:
         out = os.path.abspath(out)
@@ -214,7 +217,7 @@ def train(
     compiled_for: dict[int, Any] = {}
 
     def save_checkpoint(state, metrics_parts, intervals):
-        merged = jax.tree.map(lambda *xs: jnp.concatenate(xs, axis=1), *metrics_parts)
+        merged = _merge_metrics(metrics_parts)
         checkpoint.save(os.path.join(ckpt_dir, "state"), {"state": state, "metrics": merged},
                         overwrite=True)
         with open(os.path.join(ckpt_dir, "progress.json"), "w") as f:
@@ -226,9 +229,12 @@ def train(
         n = min(chunk, end - start)
         if n not in compiled_for:
             tc = time.perf_counter()
-            compiled_for[n] = run.lower(state, jnp.int32(start), n).compile(
+            compiled_for[n] = run.lower(_abstract(state), jnp.int32(start), n).compile(
                 compiler_options=COMPILER_OPTIONS)
             compile_s = (compile_s or 0.0) + time.perf_counter() - tc
+        # the chunk's state comes back laid out as the compiler chose (seeds split over devices:
+        # not always as init laid it out), so put it where the executable expects it
+        state = jax.device_put(state, compiled_for[n].input_shardings[0][0])
         state, m = compiled_for[n](state, jnp.int32(start))
         metrics_parts.append(m)
         start += n
@@ -241,7 +247,7 @@ def train(
             "resume=True (--resume)")
         return {"env": cfg.env, "algo": algo, "stopped_at": start, "num_logs": loop.num_logs,
                 "run_dir": out}
-    metrics = jax.tree.map(lambda *xs: jnp.concatenate(xs, axis=1), *metrics_parts)
+    metrics = _merge_metrics(metrics_parts)
     result = jax.jit(jax.vmap(finish))(state, metrics)
     returns = np.asarray(jax.block_until_ready(result.eval.returns))
     wall_s = time.perf_counter() - t0
@@ -260,6 +266,25 @@ def train(
         summary["run_dir"] = out
         save_checkpoint(state, metrics_parts, start)
     return summary
+
+
+def _merge_metrics(parts: list[Any]) -> Any:
+    """The chunks' metrics (seeds, intervals, ...) joined along the intervals, on the host (chunks
+    of a run split over devices may come back on different devices)."""
+    return jax.tree.map(lambda *xs: np.concatenate([np.asarray(x) for x in xs], axis=1), *parts)
+
+
+def _abstract(tree: Any) -> Any:
+    """`tree` as ShapeDtypeStructs to lower a program on: the same program, and so the same entry
+    in JAX's persistent compilation cache, whether the state is fresh from `init` or restored from a
+    checkpoint (committed to its device). Shardings are kept where the state spans devices."""
+
+    def spec(x):
+        sharding = getattr(x, "sharding", None)
+        spread = sharding is not None and len(sharding.device_set) > 1
+        return jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=sharding if spread else None)
+
+    return jax.tree.map(spec, tree)
 
 
 def _metrics_like(loop: Any, state: Any, intervals: int) -> dict[str, jax.Array]:

@@ -4,7 +4,8 @@
 For each algorithm named on the command line, with its `tiny` preset on 8 envs: the run with the env batch
 split across 8 devices against the one-device run (max parameter difference, evaluation returns); the
 split run cut at a checkpoint and resumed against the uncut split run; and 8 seeds split across the
-devices against the same 8 seeds on one device. Prints one JSON object.
+devices against the same 8 seeds on one device; and the same cut and resume through `runs.train` (the
+command line's path) with envs and with seeds split. Prints one JSON object.
 """
 
 from __future__ import annotations
@@ -78,6 +79,29 @@ def check(name: str) -> dict:
     b = train(jax.device_put(keys, sharding.seeds_sharding(8)))
     out["seeds_split_param_max_diff"] = _max_diff(a.state.params, b.state.params)
     out["seeds_split_eval_equal"] = bool(np.array_equal(np.asarray(a.eval.returns), np.asarray(b.eval.returns)))
+    out.update(check_command_line_runs(name, tiny))
+    return out
+
+
+def check_command_line_runs(name: str, tiny: dict) -> dict:
+    """`runs.train` (what `jaxrl-ag train --devices 8` and `--shard seeds` run): checkpointed at every
+    interval of 2, stopped after the first and resumed, against the uncut run, with the env batch split
+    and with 8 seeds split across the devices (each mode's runs share one compiled chunk)."""
+    from jaxrl_ag import runs
+
+    cfg = dict(tiny, num_logs=2)
+    out = {}
+    for label, overrides, seeds, shard_seeds in (("envs", {"devices": 8}, 1, 1), ("seeds", {}, 8, 8)):
+        c = runs.build_config(name, _env_for(get(name)), {**cfg, **overrides})
+        with tempfile.TemporaryDirectory() as d:
+            common = dict(seeds=seeds, checkpoint_every=1, shard_seeds=shard_seeds, log=lambda *a: None)
+            uncut = runs.train(name, c, out=f"{d}/uncut", **common)
+            runs.train(name, c, out=f"{d}/cut", stop_after=1, **common)
+            resumed = runs.train(name, c, out=f"{d}/cut", resume=True, **common)
+            with open(f"{d}/uncut/metrics.csv") as f, open(f"{d}/cut/metrics.csv") as g:
+                same_curve = f.read() == g.read()
+        out[f"runs_{label}_resume_equal"] = bool(
+            uncut["eval_return_mean_per_seed"] == resumed["eval_return_mean_per_seed"] and same_curve)
     return out
 
 

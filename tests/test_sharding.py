@@ -6,6 +6,8 @@ count is fixed when JAX starts.
   differences are one or two float32 ulps, 6e-8).
 - Cut at a checkpoint and resumed, a split run equals the uncut split run bit for bit, and the restored
   state keeps its sharding.
+- Through `runs.train` (`jaxrl-ag train --devices 8`, `--shard seeds`), a run cut at a checkpoint and
+  resumed ends with the uncut run's curve and evaluation, with envs and with seeds split.
 - Seeds split across devices need no cross-device sums, but each device's program then holds one seed
   instead of eight, and XLA's CPU kernels for that shape may sum in another order: the parameters agree to
   1e-5 as well.
@@ -16,6 +18,7 @@ import os
 import subprocess
 import sys
 
+import jax
 import pytest
 
 from jaxrl_ag.algos import list_algos
@@ -43,6 +46,9 @@ def _sharded_runs(algos: list[str]) -> dict:
     flags = ("--xla_force_host_platform_device_count=8 --xla_cpu_collective_call_terminate_timeout_seconds=900 "
              "--xla_cpu_collective_timeout_seconds=900")
     env = {**os.environ, "XLA_FLAGS": (os.environ.get("XLA_FLAGS", "") + " " + flags).strip()}
+    if jax.config.jax_compilation_cache_dir:  # the suite's persistent cache (tests/conftest.py)
+        env["JAX_COMPILATION_CACHE_DIR"] = jax.config.jax_compilation_cache_dir
+        env["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0.5"
     proc = subprocess.run([sys.executable, os.path.join(HERE, "sharded_runs.py"), *algos],
                           capture_output=True, text=True, timeout=1800, env=env, cwd=os.path.join(HERE, ".."))
     assert proc.returncode == 0, proc.stderr[-3000:]
@@ -74,6 +80,12 @@ def test_split_env_batch_equals_one_device(results, algo):
 @pytest.mark.parametrize("algo", CASES)
 def test_split_run_resumes_bit_for_bit(results, algo):
     assert results[algo]["resume_bit_identical"] and results[algo]["restored_sharding_kept"], results[algo]
+
+
+@pytest.mark.parametrize("algo", CASES)
+def test_split_command_line_runs_resume_as_the_uncut_run(results, algo):
+    r = results[algo]
+    assert r["runs_envs_resume_equal"] and r["runs_seeds_resume_equal"], r
 
 
 @pytest.mark.parametrize("algo", CASES)
