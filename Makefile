@@ -36,7 +36,7 @@ demo: $(VENV)/.stamp-demo
 # every MJX env through the command line), which compile for minutes each on a 2-core CPU, and the
 # third-party trainers of the `peers` extra (Stable-Baselines3 on the gymnasium adapter).
 test: $(VENV)/.stamp-dev
-	$(PY) -m pytest -q -n $(JOBS) --dist loadgroup -m "not slow" tests
+	$(PY) -m pytest -q -n $(JOBS) --dist loadgroup -m "not slow" --durations=25 tests
 
 test-all: $(VENV)/.stamp-peers
 	$(PY) -m pytest -q -n $(JOBS) --dist loadgroup tests

@@ -91,7 +91,8 @@ def test_resume_continues_a_checkpointed_run(tmp_path):
     cfg = runs.build_config("dqn", "cartpole", {"total_steps": 6000, "learning_starts": 500, "buffer_size": 2000,
                                                 "num_logs": 6, "eval_episodes": 8})
     quiet = lambda *a: None  # noqa: E731
-    uncut = runs.train("dqn", cfg, seeds=2, out=str(tmp_path / "uncut"), log=quiet)
+    # the same chunks of 3 intervals as the cut run: one compiled program serves all three runs
+    uncut = runs.train("dqn", cfg, seeds=2, out=str(tmp_path / "uncut"), checkpoint_every=3, log=quiet)
     cut = str(tmp_path / "cut")
     stopped = runs.train("dqn", cfg, seeds=2, out=cut, checkpoint_every=3, stop_after=3, log=quiet)
     assert stopped["stopped_at"] == 3 and not os.path.exists(os.path.join(cut, "result.json"))

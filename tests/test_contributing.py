@@ -62,13 +62,16 @@ def _train_stop_resume(argv: list[str], out: str, capsys) -> dict:
     return summary
 
 
-# MJX envs compile for minutes each on a 2-core CPU: the ones with an own fast test file keep one case here
-# (the planar crop row, the cheapest MJX program), the rest run with `make test-all`.
-# cartpole-continuous is CartPole with a Box action: the continuous algorithms' cases below train it through
-# the same commands, so its own case is left to test-all too.
+# The commands are env-agnostic code: the suite CI runs (`make test`, under 12 minutes on 2 cores) takes
+# them through cartpole and the aircraft (a non-MJX env with its own reference pilot); every other env
+# runs here with `make test-all`, since its step compiles for minutes on a 2-core CPU (the MJX envs, the
+# greenhouse's ODE, the planar crop row with its zero-size qpos in the checkpoint) and has its own tests.
+CI_ENVS = {"cartpole", "aircraft"}
+
+
 def _env_case(name: str, env_params: dict) -> object:
     cid = f"{name}{'-planar' if env_params else ''}"
-    slow = (env_spec(name).extra == "mjx" and not env_params) or name == "cartpole-continuous"
+    slow = name not in CI_ENVS
     return pytest.param(name, env_params, id=cid, marks=[pytest.mark.slow] if slow else [])
 
 
@@ -102,9 +105,12 @@ def test_every_env_trains_resumes_evaluates_and_runs_its_baselines(name, env_par
         assert REQUIRED | figures <= set(out), (runnable[0], sorted(REQUIRED | figures - set(out)))
 
 
-# TD-MPC2 compiles its planner, model and losses for minutes on 2 cores (tests/test_tdmpc2.py resumes it
-# bit for bit); DDPG is TD3's module with other flags. Both run here with `make test-all`.
-SLOW_ALGOS = {"tdmpc2", "ddpg"}
+# In the CI suite: PPO (on-policy) and TD3 (off-policy, continuous). The others run here with
+# `make test-all`: TD-MPC2 compiles its planner, model and losses for minutes on 2 cores; DDPG is TD3's
+# module with other flags; REINFORCE shares PPO's on-policy path; DQN goes through train, stop, resume
+# and eval in tests/test_cli.py. DQN and PPO resume bit for bit in tests/test_algos.py, TD3 and TD-MPC2
+# in their own files.
+SLOW_ALGOS = {"tdmpc2", "ddpg", "pg", "dqn"}
 ALGO_CASES = [pytest.param(n, marks=[pytest.mark.slow] if n in SLOW_ALGOS else []) for n in list_algos()]
 
 
