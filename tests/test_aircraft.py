@@ -439,6 +439,41 @@ def test_pursuit_captures_every_scenario():
     assert captured.all(), [n for n, c in zip(names, captured, strict=True) if not c]
 
 
+def test_pursuit_assist_adds_the_action_to_the_pursuit_pilot_and_reward_scale_scales_reward():
+    """At pursuit_assist 1 a zero action flies the pursuit pilot (the same states and costs up to
+    float32 rounding: XLA fuses the pilot into the step differently); a
+    nonzero one is added to it and clipped; reward_scale scales the reward, not the cost terms."""
+    from jaxrl_ag.envs.aircraft.pursuit import lead_pursuit
+
+    env = AircraftEnv()
+    assisted = P.replace(pursuit_assist=1.0, reward_scale=0.01)
+    _, s0 = sc.scenario_batch(P)
+    s0 = jax.tree.map(lambda x: x[1], s0)
+
+    def roll(params, policy):
+        def body(s, _):
+            ts = env.step(jax.random.key(0), s, policy(s), params)
+            return ts.state, (ts.state.aircraft.position, ts.reward, ts.info["cost_distance"],
+                              ts.state.prev_action)
+        return jax.lax.scan(body, s0, None, 60)[1]
+
+    pos_p, rew_p, dist_p, _ = jax.jit(lambda: roll(P, lambda s: lead_pursuit(P, s)))()
+    pos_a, rew_a, dist_a, _ = jax.jit(lambda: roll(assisted, lambda s: jnp.zeros(4)))()
+    np.testing.assert_allclose(np.asarray(pos_a), np.asarray(pos_p), rtol=1e-4, atol=1.0)
+    np.testing.assert_allclose(np.asarray(dist_a), np.asarray(dist_p), rtol=1e-4)
+    np.testing.assert_allclose(np.asarray(rew_a), 0.01 * np.asarray(rew_p), rtol=1e-4)
+    # a correction (itself inside the action box) is added to the pilot's action, the sum clipped
+    push = jnp.array([0.3, -1.0, 0.0, 0.0])
+    _, _, _, applied = jax.jit(lambda: roll(assisted, lambda s: push))()
+    first = np.clip(np.asarray(lead_pursuit(P, s0)) + np.asarray(push), -1.0, 1.0)
+    np.testing.assert_allclose(np.asarray(applied[0]), first, atol=1e-5)
+    assert np.all(np.abs(np.asarray(applied)) <= 1.0)
+    with pytest.raises(ValueError, match="pursuit_assist"):
+        jaxrl_ag.make("aircraft", pursuit_assist=-1.0)
+    with pytest.raises(ValueError, match="reward_scale"):
+        jaxrl_ag.make("aircraft", reward_scale=0.0)
+
+
 def test_mpc_reference_captures_close_scenarios_and_uses_cost_to_go():
     from jaxrl_ag.algos.baselines import aircraft_cost_to_go, aircraft_mpc, aircraft_pursuit_plan
 

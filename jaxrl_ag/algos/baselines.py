@@ -152,44 +152,11 @@ def _aircraft_env_state(state: Any) -> Any:
 
 
 def aircraft_pursuit(params: Any, state: Any, key: jax.Array) -> jax.Array:
-    """A hand-written lead-pursuit pilot on the true state (`use_state=True`); `params` are the env
-    params.
+    """`envs.aircraft.pursuit.lead_pursuit` as a reference (`use_state=True`): reads the
+    `AircraftEnvState` inside wrapper states; `key` is unused."""
+    from jaxrl_ag.envs.aircraft.pursuit import lead_pursuit
 
-    Aims at where the target will be in min(d / 400 m/s, 15 s): banks toward that bearing (roll = 2
-    x the heading error, at most 80 deg, plus rudder), pulls the load factor that holds the flight
-    path in the banked turn plus a first-order correction toward the elevation of the aim point (at
-    most +-30 deg), and sets the throttle to close at d / 10 s faster than the target (at least 30,
-    at most 400 m/s). A ground guard never descends faster than reaches 300 m in 15 s, climbs below
-    600 m and banks at most 60 deg below 1.5 km. It captures the target in all 80 episodes of
-    benchmarks/aircraft/scenarios.py (8 scenarios x 10 parameter perturbations).
-    """
-    from jaxrl_ag.envs.aircraft import dynamics as dyn
-
-    p = params
-    st = _aircraft_env_state(state)
-    a, t = st.aircraft, st.target
-    rel0 = t.position - a.position
-    d = jnp.sqrt(jnp.sum(rel0 * rel0))
-    lead = jnp.clip(d / 400.0, 0.0, 15.0)
-    rel = rel0 + t.velocity * lead
-    horiz = jnp.sqrt(rel[0] ** 2 + rel[1] ** 2)
-    err = jnp.mod(jnp.degrees(jnp.arctan2(rel[0], rel[1])) - a.heading + 180.0, 360.0) - 180.0
-    des_pitch = jnp.clip(jnp.degrees(jnp.arctan2(rel[2], horiz)), -30.0, 30.0)
-    # Ground guard: descend no faster than reaches 300 m in 15 s, climb below 600 m, bank at most 60
-    # deg below 1.5 km (so that the pull keeps a margin to hold the flight path).
-    min_pitch = -jnp.degrees(jnp.arcsin(jnp.clip((a.z - 300.0) / (15.0 * a.v), 0.0, 0.5)))
-    des_pitch = jnp.where(a.z < 600.0, jnp.maximum(des_pitch, 10.0),
-                          jnp.maximum(des_pitch, min_pitch))
-    max_roll = jnp.where(a.z < 1500.0, 60.0, 80.0)
-    roll = jnp.clip(2.0 * err, -max_roll, max_roll)
-    gamma, phi = jnp.radians(a.pitch), jnp.radians(roll)
-    gamma_rate = jnp.radians(0.4 * (des_pitch - a.pitch))  # rad/s
-    pull = (jnp.cos(gamma) + a.v / p.gravity * gamma_rate) / jnp.maximum(jnp.cos(phi), 0.15)
-    v_des = jnp.sqrt(jnp.sum(t.velocity**2)) + jnp.clip(d / 10.0, 30.0, 400.0)
-    throttle = jnp.clip(1.0 + (v_des - a.v) / 30.0, 0.0, 2.0)
-    rudder = jnp.clip(err / 5.0, -1.0, 1.0) * p.rudder_max
-    c = dyn.Controls(pull, throttle, roll, rudder)
-    return jnp.clip(dyn.action_from_controls(dyn.clip_controls(c, p), p), -1.0, 1.0)
+    return lead_pursuit(params, _aircraft_env_state(state))
 
 
 def aircraft_pursuit_plan(env: Any, env_params: Any, state: Any, horizon: int) -> jax.Array:

@@ -35,9 +35,20 @@ class Config(C.OnPolicyConfig):
 
     # `tiny`: the smallest run that exercises every piece (a smoke test of an env, seconds on a
     # CPU).
+    # `aircraft` (applied by `jaxrl-ag train aircraft ppo`): a correction to the lead-pursuit pilot
+    # (the env's `pursuit_assist`: residual policy learning, Silver et al. 2018) with the reward in
+    # hundredths of the pilot-model cost (the 5,000 crash penalty would swamp the clipped value loss),
+    # a small initial exploration (std e^-1.5 = 0.22 around the pilot) and a low lr so the first
+    # updates do not undo the pilot; 64 envs x 64-step rollouts, 1M env steps [design, CPU runs
+    # against the eight scenarios: docs/envs/aircraft.md].
     PRESETS: ClassVar[dict[str, dict[str, Any]]] = {
         "tiny": {"num_envs": 2, "num_steps": 8, "total_steps": 32, "update_epochs": 1,
                  "num_minibatches": 2, "num_logs": 2, "eval_episodes": 2},
+        "aircraft": {"env_params": {"pursuit_assist": 1.0, "reward_scale": 0.01},
+                     "num_envs": 64, "num_steps": 64, "total_steps": 1_024_000,
+                     "learning_rate": 1e-4, "num_minibatches": 8, "ent_coef": 0.0,
+                     "hidden": (256, 256), "log_std_init": -1.5, "num_logs": 25,
+                     "eval_episodes": 16},
     }
 
     num_envs: int = 64
@@ -117,14 +128,16 @@ def make_act(cfg: Config, deterministic: bool = True):
     """`act(params, obs, key) -> action` for one observation: the mode, or a sample if not
     deterministic."""
     env, env_params = C.make_env_for(cfg, "PPO", discrete=None)
-    return policy_act(ActorCritic(env.action_space(env_params), cfg.hidden, cfg.activation),
-                      deterministic)
+    policy = ActorCritic(env.action_space(env_params), cfg.hidden, cfg.activation,
+                         cfg.log_std_init)
+    return policy_act(policy, deterministic)
 
 
 def make_loop(cfg: Config) -> tuple[Loop, Any]:
     base_env, env_params = C.make_env_for(cfg, "PPO", discrete=None)
     env = EpisodeStats(AutoReset(base_env))
-    policy = ActorCritic(env.action_space(env_params), cfg.hidden, cfg.activation)
+    policy = ActorCritic(env.action_space(env_params), cfg.hidden, cfg.activation,
+                         cfg.log_std_init)
     obs_shape = env.observation_space(env_params).shape
     tx = optim.clipped_adam(cfg.max_grad_norm, eps=1e-5)
     n, T = cfg.num_envs, cfg.num_steps

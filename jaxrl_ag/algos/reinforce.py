@@ -124,14 +124,16 @@ def make_act(cfg: Config, deterministic: bool = True):
     """`act(params, obs, key) -> action` for one observation: the mode, or a sample if not
     deterministic."""
     env, env_params = C.make_env_for(cfg, "REINFORCE", discrete=None)
-    return policy_act(ActorCritic(env.action_space(env_params), cfg.hidden, cfg.activation),
-                      deterministic)
+    policy = ActorCritic(env.action_space(env_params), cfg.hidden, cfg.activation,
+                         cfg.log_std_init)
+    return policy_act(policy, deterministic)
 
 
 def make_loop(cfg: Config) -> tuple[Loop, Any]:
     base_env, env_params = C.make_env_for(cfg, "REINFORCE", discrete=None)
     env = EpisodeStats(AutoReset(base_env))
-    policy = ActorCritic(env.action_space(env_params), cfg.hidden, cfg.activation)
+    policy = ActorCritic(env.action_space(env_params), cfg.hidden, cfg.activation,
+                         cfg.log_std_init)
     obs_shape = env.observation_space(env_params).shape
     tx = optim.clipped_adam(cfg.max_grad_norm, eps=1e-5)
     n, T = cfg.num_envs, cfg.num_steps

@@ -4,6 +4,7 @@ pieces configs share: run sizes, hyperparameters as arrays."""
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import Any
 
 import jax.numpy as jnp
@@ -97,6 +98,8 @@ class OnPolicyConfig:
     env_params: dict[str, Any] = dataclasses.field(default_factory=dict)
     hidden: tuple[int, ...] = (64, 64)
     activation: str = "tanh"
+    # initial log std of a continuous (Gaussian) policy; 0 is PureJaxRL's and CleanRL's
+    log_std_init: float = 0.0
     gamma: float = 0.99
     max_grad_norm: float = 0.5
     lr_anneal: bool = True  # linear decay to 0 over the run
@@ -111,6 +114,8 @@ class OnPolicyConfig:
                  "num_logs", "eval_episodes")
         check_devices(self, "num_envs")
         in_unit_interval(self, "gamma")
+        require(math.isfinite(self.log_std_init),
+                f"{algo}: log_std_init must be finite, got {self.log_std_init}")
         require(self.num_updates >= 1,
                 f"total_steps={self.total_steps} is less than one log interval of "
                 f"num_envs*num_steps*num_logs = {self.num_envs * self.num_steps * self.num_logs}")

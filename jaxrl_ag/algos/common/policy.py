@@ -45,12 +45,13 @@ class ActorCritic:
     `(mean, log_std)`.
     """
 
-    def __init__(self, space: Any, hidden: tuple[int, ...], activation: str):
+    def __init__(self, space: Any, hidden: tuple[int, ...], activation: str,
+                 log_std_init: float = 0.0):
         self.discrete = isinstance(space, Discrete)
         if self.discrete:
             self.actor = CategoricalActor(space.n, hidden, activation)
         else:
-            self.actor = GaussianActor(space.shape[0], hidden, activation)
+            self.actor = GaussianActor(space.shape[0], hidden, activation, log_std_init)
         self.critic = ValueNetwork(hidden, activation)
 
     def init(self, key: jax.Array, obs: jax.Array) -> dict[str, Any]:

@@ -52,6 +52,7 @@ from jaxrl_ag.core.env import Env, Timestep
 from jaxrl_ag.core.spaces import Box
 from jaxrl_ag.envs.aircraft import dynamics as dyn
 from jaxrl_ag.envs.aircraft.dynamics import DEG, AircraftParams, AircraftState, Controls
+from jaxrl_ag.envs.aircraft.pursuit import lead_pursuit
 from jaxrl_ag.envs.aircraft.target import TargetState, target_step
 
 OBS_DIM = 22
@@ -73,6 +74,13 @@ class AircraftEnvParams(AircraftParams):
     z_floor: float = 50.0  # m, below it the aircraft has hit the ground
     max_distance: float = 60_000.0  # m, farther than this the target is lost
     max_steps: int = 600  # ticks (10 min at dt = 1 s)
+    # Multiplies the reward, not the cost terms in info (a learner's value scale: the crash
+    # penalty would otherwise dominate its critic) [design]; 1 is the pilot-model cost itself.
+    reward_scale: float = 1.0
+    # The applied action is clip(action + pursuit_assist * lead_pursuit(state), -1, 1): at 1 a
+    # policy learns a correction to the hand-written pilot (residual policy learning, Silver et al.
+    # 2018, "Residual Policy Learning"; Johannink et al. 2019), at 0 (default) it flies alone.
+    pursuit_assist: float = 0.0
     # Reset distribution (uniform ranges): the training scenarios. Its ranges contain the conditions
     # of every named benchmark scenario (scenarios.py), which are for evaluation only [design].
     reset_z: tuple = (2_000.0, 12_000.0)  # m, aircraft altitude
@@ -87,12 +95,13 @@ class AircraftEnvParams(AircraftParams):
 
     def validate(self) -> None:
         super().validate()
-        for name in ("distance_scale", "capture_radius", "max_distance", "crash_penalty"):
+        for name in ("distance_scale", "capture_radius", "max_distance", "crash_penalty",
+                     "reward_scale"):
             if not float(getattr(self, name)) > 0:
                 raise ValueError(f"aircraft parameter {name} must be > 0, got "
                                  f"{getattr(self, name)}")
         for name in ("w_distance", "w_input", "w_fuel", "w_level", "z_floor", "target_turn_max",
-                     "target_climb_max"):
+                     "target_climb_max", "pursuit_assist"):
             if not float(getattr(self, name)) >= 0:
                 raise ValueError(f"aircraft parameter {name} must be >= 0, got "
                                  f"{getattr(self, name)}")
@@ -249,6 +258,9 @@ class AircraftEnv(Env[AircraftEnvState, AircraftEnvParams]):
     def step_env(self, key: jax.Array, state: AircraftEnvState, action: jax.Array,
                  params: AircraftEnvParams) -> Timestep:
         p = _no_fold(params)
+        action = jnp.where(p.pursuit_assist > 0,  # at 0, the action as given (not clipped)
+                           jnp.clip(action + p.pursuit_assist * lead_pursuit(p, state), -1.0, 1.0),
+                           action)
         a0, t0 = state.aircraft, state.target
         a1, fuel_step = dyn.step_with_burn(a0, dyn.controls_from_action(action, p), p,
                                            self.substeps)
@@ -268,8 +280,9 @@ class AircraftEnv(Env[AircraftEnvState, AircraftEnvParams]):
             "cost_terminal": jnp.where(out, p.crash_penalty, 0.0),
         }
         costs = {k: v.astype(jnp.float32) for k, v in costs.items()}
-        reward = -(costs["cost_distance"] + costs["cost_input"] + costs["cost_fuel"]
-                   + costs["cost_level"] + costs["cost_terminal"])
+        reward = -p.reward_scale * (costs["cost_distance"] + costs["cost_input"]
+                                    + costs["cost_fuel"] + costs["cost_level"]
+                                    + costs["cost_terminal"])
         nxt = AircraftEnvState(a1, t1, action.astype(jnp.float32), state.captured | captured)
         info = {"distance": dist, "fuel_burned": a1.fuel, "fuel_step": fuel_step,
                 "captured": captured, "crashed": crashed, "lost": lost, **costs}
