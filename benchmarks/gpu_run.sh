@@ -101,6 +101,11 @@ lidar-blocks-sweep() {  # the "atomic" kernels' launch shapes beside tiered, eac
 training-hlo() { step 90 python3 benchmarks/studies/training_hlo.py --algos ppo,dqn --dump "$RES/hlo"; }
 cartpole-table() { step 150 python3 benchmarks/cartpole/table.py --out "$RES" --tag "$TAG" --overwrite; }
 aircraft() { step 90 python3 benchmarks/aircraft/capacity.py --out "$RES"; }
+aircraft-learned() {  # PPO pilots (corrections to pursuit), 5 seeds in one vmap; then the best one's 10-ms capacity
+  step ${AC_LEARNED_LIMIT:-420} python3 benchmarks/aircraft/learned.py --seeds 5 --vmap-seeds \
+    --num-envs ${AC_ENVS:-256} --total-steps ${AC_STEPS:-5120000} --time-limit-s ${AC_TRAIN_S:-300} --out "$RES" --tag "$TAG"
+  step ${AC_CAPACITY_LIMIT:-150} python3 benchmarks/aircraft/capacity.py --learned "$RES/aircraft_ppo_$TAG" --out "$RES"
+}
 greenhouse() {
   step ${GH_LIMIT:-200} python3 benchmarks/greenhouse/throughput.py --sizes ${GH_SIZES:-1024 16384 100000 131072} \
     --substeps ${GH_SUBSTEPS:-12} --repeats ${GH_REPEATS:-2} --hlo-stats --out "$RES"

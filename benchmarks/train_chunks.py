@@ -33,7 +33,7 @@ def train_seeds(algo: str, cfg: Any, seeds: int, seed: int = 0, time_limit_s: fl
                                       *[o["state"] for o in outs]),
                 "metrics": {k: np.concatenate([c[k] for c in cut]) for k in cut[0]}, "logs_done": logs,
                 "compile_s": outs[0]["compile_s"], "train_s": sum(o["train_s"] for o in outs),
-                "env_steps": logs * cfg.iters_per_log * cfg.num_envs}
+                "env_steps": logs * cfg.env_steps // cfg.num_logs}
     return _train(algo, cfg, jax.random.split(jax.random.key(seed), seeds), time_limit_s, chunks, log)
 
 
@@ -68,4 +68,4 @@ def _train(algo: str, cfg: Any, keys: jax.Array, time_limit_s: float, chunks: in
     train_s = time.perf_counter() - t0
     metrics = {k: np.concatenate([p[k] for p in parts], axis=1) for k in parts[0]}
     return {"state": state, "metrics": metrics, "logs_done": done, "compile_s": compile_s, "train_s": train_s,
-            "env_steps": done * cfg.iters_per_log * cfg.num_envs}
+            "env_steps": done * cfg.env_steps // cfg.num_logs}

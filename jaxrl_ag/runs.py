@@ -32,6 +32,7 @@ from jaxrl_ag.algos.common import checkpoint
 from jaxrl_ag.algos.common.config import to_dict
 from jaxrl_ag.algos.common.evaluate import evaluate
 from jaxrl_ag.algos.common.loop import COMPILER_OPTIONS
+from jaxrl_ag.core.registry import make
 from jaxrl_ag.core.registry import spec as env_spec
 
 
@@ -67,13 +68,15 @@ def _info_keys(env_name: str) -> tuple[str, ...]:
     return env_spec(env_name).info_keys
 
 
-def _sim_figures(env_name: str, returns: np.ndarray,
-                 final_info: dict[str, Any]) -> dict[str, float]:
+def _sim_figures(env_name: str, returns: np.ndarray, final_info: dict[str, Any],
+                 env_params: Any = None) -> dict[str, float]:
     """The simulator's own figures (`EnvSpec.figures`, DESIGN.md "The command") over the evaluated
-    episodes."""
+    episodes; "-return" in the env's own units (a `reward_scale` in its params undone)."""
+    scale = float(getattr(env_params, "reward_scale", 1.0))
     out = {}
     for name, key in env_spec(env_name).figures.items():
-        value = -returns.mean() if key == "-return" else np.asarray(final_info[key]).mean()
+        value = (-returns.mean() / scale if key == "-return"
+                 else np.asarray(final_info[key]).mean())
         out[name] = round(float(value), 4)
     return out
 
@@ -255,7 +258,8 @@ def train(
     np_metrics = {k: np.asarray(v) for k, v in result.metrics.items()}
     summary = {"env": cfg.env, "algo": algo,
                **_eval_summary(cfg.env, returns, result.eval.finished),
-               **_sim_figures(cfg.env, returns, result.eval.final_info),
+               **_sim_figures(cfg.env, returns, result.eval.final_info,
+                              make(cfg.env, **cfg.env_params)[1]),
                "env_steps": int(cfg.env_steps), "seeds": seeds, "wall_s": round(wall_s, 2),
                "compile_s": round(compile_s or 0.0, 2), "device": jax.devices()[0].device_kind}
     if out is not None:  # the results first: a failing checkpoint must not lose them
@@ -342,7 +346,8 @@ def evaluate_run(run_dir: str, episodes: int = 1000, seed: int = 1,
         state.params, eval_keys)
     returns = np.asarray(jax.block_until_ready(res.returns))
     return {"env": cfg.env, "algo": algo, **_eval_summary(cfg.env, returns, res.finished),
-            **_sim_figures(cfg.env, returns, res.final_info), "env_steps": int(cfg.env_steps),
+            **_sim_figures(cfg.env, returns, res.final_info, env_params),
+            "env_steps": int(cfg.env_steps),
             "seeds": saved["seeds"], "wall_s": round(time.perf_counter() - t0, 2),
             "device": jax.devices()[0].device_kind, "run_dir": os.path.abspath(run_dir)}
 
@@ -372,7 +377,7 @@ def evaluate_policy_file(stem: str, episodes: int = 1, seed: int = 1, max_steps:
                                      final_info=_info_keys(cfg.env)))(jax.random.key(seed))
     returns = np.asarray(jax.block_until_ready(res.returns))[None]
     out = {"env": cfg.env, "algo": algo, **_eval_summary(cfg.env, returns, res.finished[None]),
-           **_sim_figures(cfg.env, returns, res.final_info), "env_params": env_params,
+           **_sim_figures(cfg.env, returns, res.final_info, p), "env_params": env_params,
            "wall_s": round(time.perf_counter() - t0, 2), "device": jax.devices()[0].device_kind,
            "policy": stem}
     out.pop("eval_return_mean_per_seed")
@@ -400,7 +405,7 @@ def evaluate_reference(env_name: str, name: str, episodes: int = 1000, seed: int
     returns = np.asarray(jax.block_until_ready(res.returns))[None]
     out = {"env": env_name, "algo": f"baseline:{name}",
            **_eval_summary(env_name, returns, res.finished[None]),
-           **_sim_figures(env_name, returns, res.final_info), "env_steps": 0,
+           **_sim_figures(env_name, returns, res.final_info, params), "env_steps": 0,
            "wall_s": round(time.perf_counter() - t0, 2), "description": ref.description}
     out.pop("eval_return_mean_per_seed")
     out.pop("seeds_solved", None)

@@ -560,3 +560,20 @@ def test_sweep_params_is_the_perturbation_list_stacked():
     v = dict(zip(labels, np.asarray(ts.state.aircraft.v), strict=True))
     assert v["mass x1.6"] < v["nominal"] < v["mass x0.8"] and v["drag +100%"] < v["nominal"]
     assert v["thrust x0.7"] < v["nominal"] < v["thrust x1.2"]
+
+
+def test_committed_learned_pilot_evaluates_in_pilot_model_units(capsys):
+    """`jaxrl-ag eval` on the committed PPO pilot (a correction to pursuit, trained with the reward in
+    hundredths): its total_cost is the pilot model's, and it captures every evaluated target."""
+    import json
+    import os
+
+    from jaxrl_ag.cli import main
+
+    stem = os.path.join(os.path.dirname(__file__), "..", "benchmarks", "results", "policies",
+                        "aircraft_ppo_cpu-2core")
+    assert main(["eval", stem, "--episodes", "8", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert out["env_params"]["reward_scale"] == 0.01 and out["env_params"]["pursuit_assist"] == 1.0
+    np.testing.assert_allclose(out["total_cost"], -out["eval_return_mean"] / 0.01, rtol=1e-3)
+    assert out["capture_rate"] == 1.0, out

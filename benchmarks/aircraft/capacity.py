@@ -151,14 +151,19 @@ def main(argv=None) -> int:
         from jaxrl_ag.algos import get as get_algo
         from jaxrl_ag.algos.common.policy_file import load_policy
 
-        algo, cfg, layers, _ = load_policy(args.learned)  # PolicyParams: the actor and its obs statistics
+        # TD3/DDPG: PolicyParams (the actor and its obs statistics); PPO: {"actor", "critic"}
+        algo, cfg, layers, _ = load_policy(args.learned)
         act = jax.vmap(get_algo(algo).make_act(cfg), in_axes=(None, 0, None))
         policy = lambda w, obs: act(w, obs, key)  # noqa: E731  (deterministic: the key is unused)
-        kernels = [x for path, x in jax.tree_util.tree_leaves_with_path(layers.actor)
+        actor = layers["actor"] if isinstance(layers, dict) else layers.actor
+        kernels = [x for path, x in jax.tree_util.tree_leaves_with_path(actor)
                    if "kernel" in jax.tree_util.keystr(path)]
-        n_par = int(sum(x.size for x in jax.tree.leaves(layers.actor)))
+        n_par = int(sum(x.size for x in jax.tree.leaves(actor)))
         flops_per_aircraft = 2 * sum(int(x.size) for x in kernels)
-        mlp_layers, policy_name = [OBS_DIM, *cfg.actor_hidden, 4], f"learned {algo} pilot {args.learned}"
+        hidden = getattr(cfg, "actor_hidden", None) or cfg.hidden
+        mlp_layers, policy_name = [OBS_DIM, *hidden, 4], f"learned {algo} pilot {args.learned}"
+        # its training env's settings: a pursuit-assisted pilot's frame includes the pursuit pilot
+        p = p.replace(**{**cfg.env_params, "reward_scale": 1.0})
     key = jax.random.key(1)
     print(f"device {jax.devices()[0].device_kind}, {policy_name}: {n_par} params, budget {args.budget_ms} ms",
           flush=True)

@@ -1,18 +1,20 @@
-"""The aircraft's learned pilot: TD3 (or DDPG) trained over the reset distribution, flown on the eight named
-scenarios and the mass/drag/thrust sweep beside the pursuit pilot.
+"""The aircraft's learned pilot, trained over the reset distribution and flown on the eight named scenarios
+and the mass/drag/thrust sweep beside the pursuit pilot.
 
-Trains `--seeds` seeds at once with `TD3Config.PRESETS["aircraft"]` (the env's training scenarios: its reset
-distribution, which contains every named scenario's conditions but never the exact ones), then flies every
-seed's deterministic policy on every (perturbation x scenario) pair with `fly_all` of
-`benchmarks/aircraft/scenarios.py` (the same episodes, costs and capture rule as the MPC and pursuit rows).
-Writes `aircraft_learned_<tag>.json/.md` and the best seed's policy (lowest summed nominal cost among the
-seeds with the most captures) as `aircraft_<algo>_<tag>.msgpack` + `.json` (`jaxrl_ag.algos.common.policy_file`)
-to `--out`; `aircraft/scenarios.py --learned STEM` and `aircraft/capacity.py --learned STEM` read it.
+`--algo ppo` (default): `ppo.Config.PRESETS["aircraft"]`, a correction to the lead-pursuit pilot (the env's
+`pursuit_assist`). `--algo td3|ddpg`: `TD3Config.PRESETS["aircraft"]`, a pilot flying alone. Trains `--seeds`
+seeds on the env's training scenarios (its reset distribution, which contains every named scenario's
+conditions but never the exact ones), then flies every seed's deterministic policy on every (perturbation x
+scenario) pair with `fly_all` of `benchmarks/aircraft/scenarios.py` (the same episodes, costs and capture rule
+as the MPC and pursuit rows). Writes `aircraft_learned_<tag>.json/.md` and the best seed's policy (lowest
+summed nominal cost among the seeds with the most captures) as `aircraft_<algo>_<tag>.msgpack` + `.json`
+(`jaxrl_ag.algos.common.policy_file`) to `--out`; `aircraft/scenarios.py --learned STEM` and
+`aircraft/capacity.py --learned STEM` read it.
 
     python benchmarks/aircraft/learned.py --smoke                               # CPU, seconds
-    python benchmarks/aircraft/learned.py --seeds 1 --total-steps 200000        # CPU, minutes
-    python benchmarks/aircraft/learned.py --seeds 5 --num-envs 256 --total-steps 5000000 \\
-        --updates-per-iter 32 --time-limit-s 480                                 # GPU
+    python benchmarks/aircraft/learned.py --seeds 1                             # CPU, about 8 minutes
+    python benchmarks/aircraft/learned.py --seeds 5 --vmap-seeds --num-envs 256 --total-steps 5120000 \
+        --time-limit-s 480                                                       # GPU
 """
 
 from __future__ import annotations
@@ -48,7 +50,9 @@ def fly(algo, cfg, policy_params, smoke: bool):
     from jaxrl_ag.envs.aircraft.env import AircraftEnv
 
     env = AircraftEnv()
-    base = env.default_params
+    # the training env's settings (a pursuit-assisted pilot flies with the pursuit pilot under it),
+    # with the reward in the pilot model's own units
+    base = env.default_params.replace(**{**cfg.env_params, "reward_scale": 1.0})
     perts = sc.PERTURBATIONS[:2] if smoke else sc.PERTURBATIONS
     params_list = [sc.perturbed(base, o) for _, o in perts]
     policy = make_policy(algo, cfg)
@@ -59,12 +63,14 @@ def fly(algo, cfg, policy_params, smoke: bool):
 
 def main() -> None:
     from benchmarks.train_chunks import train_seeds
-    from jaxrl_ag.algos import ddpg
+    from jaxrl_ag.algos import ddpg, ppo
     from jaxrl_ag.algos.common.policy_file import save_policy
     from jaxrl_ag.envs.aircraft import scenarios as sc
 
     ap = argparse.ArgumentParser()
-    ap.add_argument("--algo", choices=["td3", "ddpg"], default="td3")
+    ap.add_argument("--algo", choices=["ppo", "td3", "ddpg"], default="ppo",
+                    help="ppo: its aircraft preset, a correction to the pursuit pilot; td3/ddpg: TD3's "
+                         "aircraft preset, flying alone")
     ap.add_argument("--seeds", type=int, default=5)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--num-envs", type=int, default=None)
@@ -81,11 +87,19 @@ def main() -> None:
     over = {k: v for k, v in {"num_envs": args.num_envs, "total_steps": args.total_steps,
                                "updates_per_iter": args.updates_per_iter, "buffer_size": args.buffer_size}.items()
             if v is not None}
-    if args.smoke:
-        over = {"num_envs": 4, "total_steps": 2_000, "learning_starts": 200, "buffer_size": 2_000,
-                "batch_size": 32, "updates_per_iter": 2, "num_logs": 5}
-    cls = ddpg.TD3Config if args.algo == "td3" else ddpg.DDPGConfig
-    cfg = cls(env="aircraft", **{**ddpg.TD3Config.PRESETS["aircraft"], **over})
+    if args.algo == "ppo":
+        if {"updates_per_iter", "buffer_size"} & set(over):
+            ap.error("--updates-per-iter and --buffer-size are TD3/DDPG settings")
+        if args.smoke:
+            over = {"num_envs": 4, "num_steps": 16, "total_steps": 320, "num_logs": 5, "num_minibatches": 2,
+                    "update_epochs": 1}
+        cfg = ppo.Config(env="aircraft", **{**ppo.Config.PRESETS["aircraft"], **over})
+    else:
+        if args.smoke:
+            over = {"num_envs": 4, "total_steps": 2_000, "learning_starts": 200, "buffer_size": 2_000,
+                    "batch_size": 32, "updates_per_iter": 2, "num_logs": 5}
+        cls = ddpg.TD3Config if args.algo == "td3" else ddpg.DDPGConfig
+        cfg = cls(env="aircraft", **{**ddpg.TD3Config.PRESETS["aircraft"], **over})
     device = jax.devices()[0].device_kind
     tag = args.tag or ("cpu-2core" if device == "cpu" and (os.cpu_count() or 0) <= 2 else device.replace(" ", "_"))
     tag += "_smoke" if args.smoke else ""

@@ -191,14 +191,17 @@ def main(argv=None) -> int:
 
         algo, cfg, pp, _ = load_policy(args.learned)
         act = get_algo(algo).make_act(cfg)
+        # flown with its training env's settings (a pursuit-assisted pilot with the pursuit pilot under
+        # it), the reward in the pilot model's own units
+        learned_params = [p.replace(**{**cfg.env_params, "reward_scale": 1.0}) for p in params_list]
 
         def policy(p, s, k):
             return act(pp, observation(s, p), k)
 
     results, walls = {}, {}
     for ctl in ctls:
-        results[ctl], walls[ctl] = fly_all(env, ctl, params_list, names, planners.get(ctl), max_steps,
-                                           policy if ctl == "learned" else None)
+        results[ctl], walls[ctl] = fly_all(env, ctl, learned_params if ctl == "learned" else params_list, names,
+                                           planners.get(ctl), max_steps, policy if ctl == "learned" else None)
         r = results[ctl]
         print(f"{ctl}: {r['captured'].sum()}/{r['captured'].size} captured, {walls[ctl]:.1f} s", flush=True)
 
