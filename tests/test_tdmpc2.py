@@ -445,11 +445,9 @@ def test_discount_from_episode_length_and_official_defaults():
 
 # --- training: learning and resume ------------------------------------------------------------------------
 
-@pytest.fixture(scope="module")
-def learned():
-    """The cpu-small preset on cartpole-continuous in chunks of one log interval, keeping every chunk's
-    state and metrics, then 8 evaluation episodes of the final parameters (the official protocol)."""
-    cfg = tdmpc2.Config(**tdmpc2.Config.PRESETS["cpu-small"])
+def _chunked_run(cfg):
+    """`cfg` on cartpole-continuous in chunks of one log interval, keeping every chunk's state and
+    metrics, then 8 evaluation episodes of the final parameters (the official protocol)."""
     loop, _ = tdmpc2.make_loop(cfg)
     k = loop.iters_per_log
 
@@ -467,6 +465,21 @@ def learned():
     return cfg, run, k, states, metrics, result
 
 
+@pytest.fixture(scope="module")
+def learned():
+    """The cpu-small preset: 4,000 env steps."""
+    return _chunked_run(tdmpc2.Config(**tdmpc2.Config.PRESETS["cpu-small"]))
+
+
+@pytest.fixture(scope="module")
+def tiny_run():
+    """The tiny preset in 4 chunks: seeding, the pretraining burst, then online updates."""
+    return _chunked_run(tdmpc2.Config(**{**tdmpc2.Config.PRESETS["tiny"], "num_logs": 4}))
+
+
+# Minutes of compiling and 4,000 planned steps on 2 cores: with `make test-all` (the CPU bar is
+# benchmarks/cartpole/tdmpc2_cpu.py); the resume test below runs in the CI suite on the tiny preset.
+@pytest.mark.slow
 def test_short_run_learns_cartpole_continuous(learned):
     cfg, _, k, states, metrics, result = learned
     returns = np.asarray(result.returns)
@@ -486,8 +499,9 @@ def test_short_run_learns_cartpole_continuous(learned):
     assert int(states[-1].updates) == burst + (cfg.num_iters - first - 1) * per_step
 
 
-def test_resume_from_checkpoint_is_bit_identical(learned, tmp_path):
-    _, run, k, states, metrics, _ = learned
+def test_resume_from_checkpoint_is_bit_identical(tiny_run, tmp_path):
+    cfg, run, k, states, metrics, _ = tiny_run
+    assert int(states[-2].updates) > cfg.pretrain_updates  # the cut comes after online updates began
     i = len(metrics) - 1  # cut before the last interval, well into online learning
     path = checkpoint.save(tmp_path / "ckpt", states[i])
     resumed, m = run(checkpoint.restore(path, states[0]), jnp.int32(i * k))
