@@ -14,29 +14,17 @@ import argparse
 import json
 import os
 import sys
-import time
 
 import jax
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", ".."))  # this checkout's jaxrl_ag
 
+from benchmarks.studies.timing import first_and_best  # noqa: E402
 from jaxrl_ag.core import AutoReset
 from jaxrl_ag.core.batch import BatchAutoReset
 from jaxrl_ag.envs.croprow import field as F
 from jaxrl_ag.envs.croprow import robot as R
 from jaxrl_ag.envs.croprow.env import CropRow
-
-
-def _time(f, *args, repeats: int = 3) -> tuple[float, float]:
-    t0 = time.perf_counter()
-    jax.block_until_ready(f(*args))
-    first = time.perf_counter() - t0
-    best = float("inf")
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(f(*args))
-        best = min(best, time.perf_counter() - t0)
-    return best, first
 
 
 def main(argv=None) -> int:
@@ -72,7 +60,7 @@ def main(argv=None) -> int:
     for name, f in parts.items():
         batch_level = name.startswith("batch_")
         fn = jax.jit(f) if batch_level else jax.jit(jax.vmap(f))
-        best, first = _time(fn, keys, s_done if batch_level or name == "autoreset_step" else s, a)
+        first, best = first_and_best(fn, (keys, s_done if batch_level or name == "autoreset_step" else s, a), 3)
         res[name + "_ms"] = 1e3 * best
         res[name + "_first_s"] = first
         print(f"{name:<16} {1e3 * best:9.3f} ms per batch of {n}  (first call {first:.1f} s)", flush=True)

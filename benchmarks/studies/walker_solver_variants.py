@@ -48,6 +48,7 @@ import numpy as np
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", ".."))
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "tests"))
 
+from benchmarks.studies.timing import first_and_best  # noqa: E402
 from jaxrl_ag.envs import walker as W  # noqa: E402
 
 INTEGRATORS = ("rk4", "rk4-mjx", "euler", "euler-nodamp", "implicitfast")
@@ -157,7 +158,7 @@ def accuracy(v: dict, s: dict, ref: dict, repeats: int) -> dict:
     `repeats` after the first call)."""
     f = jax.jit(jax.vmap(physics_fn(v)))
     args = [jnp.asarray(s[k], jnp.float32) for k in ("qpos", "qvel", "qacc_warmstart", "action")]
-    first, best = _best(f, args, repeats)
+    first, best = first_and_best(f, args, repeats)
     q, qd, _ = f(*args)
     q, qd = np.asarray(q, np.float64), np.asarray(qd, np.float64)
     finite = np.isfinite(q).all(1) & np.isfinite(qd).all(1)
@@ -178,20 +179,8 @@ def _tile(s: dict, n: int) -> list[jax.Array]:
     return [jnp.asarray(s[k][idx], jnp.float32) for k in ("qpos", "qvel", "qacc_warmstart", "action")]
 
 
-def _best(f, args, repeats: int) -> tuple[float, float]:
-    t0 = time.perf_counter()
-    jax.block_until_ready(f(*args))
-    first = time.perf_counter() - t0
-    best = float("inf")
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(f(*args))
-        best = min(best, time.perf_counter() - t0)
-    return first, best
-
-
 def timing(v: dict, s: dict, n: int, repeats: int) -> dict:
-    first, best = _best(jax.jit(jax.vmap(physics_fn(v))), _tile(s, n), repeats)
+    first, best = first_and_best(jax.jit(jax.vmap(physics_fn(v))), _tile(s, n), repeats)
     return {"n_envs": n, "ms_per_control_step": 1e3 * best, "first_call_s": first,
             "physics_steps_per_s": n / best}
 
@@ -231,7 +220,7 @@ def profile(s: dict, n: int, repeats: int) -> dict:
 
     fns["autoreset_step_random_action"] = (jax.vmap(autoreset_random), (keys, st))
     for name, (f, args) in fns.items():
-        first, best = _best(jax.jit(f), args, repeats)
+        first, best = first_and_best(jax.jit(f), args, repeats)
         out[name + "_ms"] = 1e3 * best
         out[name + "_first_call_s"] = first
         print(f"profile n={n} {name:<30} {1e3 * best:9.3f} ms (first call {first:.1f} s)", flush=True)
