@@ -58,16 +58,21 @@ def check(name: str) -> dict:
            "eval_equal": bool(np.array_equal(np.asarray(one.eval.returns), np.asarray(many.eval.returns))),
            "obs_sharding": str(many.state.obs.sharding.spec) if hasattr(many.state, "obs") else ""}
 
-    # Cut the split run at a checkpoint and resume it: the same state as the uncut split run.
+    # Cut the split run at a checkpoint and resume it: the same state as the split run kept in memory
+    # (both halves one compiled program; one scan against two is the one-device tests' business).
     loop, _ = spec.make_loop(split)
     run = jax.jit(loop.run, static_argnums=(2,))
     state0 = jax.jit(loop.init)(key)
-    uncut, _ = run(state0, 0, loop.num_logs)
     first, _ = run(state0, 0, 1)
+    uncut = first
+    for i in range(1, loop.num_logs):
+        uncut, _ = run(uncut, i, 1)
     with tempfile.TemporaryDirectory() as d:
         path = checkpoint.save(f"{d}/ckpt", first)
         restored = checkpoint.restore(path, state0)
-    resumed, _ = run(restored, 1, loop.num_logs - 1)
+    resumed = restored
+    for i in range(1, loop.num_logs):
+        resumed, _ = run(resumed, i, 1)
     out["resume_bit_identical"] = _leaves_equal(uncut, resumed)
     out["restored_sharding_kept"] = str(jax.tree.leaves(restored.env_state)[0].sharding) == str(
         jax.tree.leaves(first.env_state)[0].sharding)

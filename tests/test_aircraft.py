@@ -372,6 +372,7 @@ def test_fuzz_extreme_actions_and_states():
     assert int(counted) == int(expected) > 0
 
 
+@pytest.mark.optimized
 def test_determinism_jitted_vs_eager():
     env, p = jaxrl_ag.make("aircraft")
     key = jax.random.key(11)

@@ -19,6 +19,7 @@ def _train(make_train, cfg, seeds=2, key=0):
     return jax.jit(jax.vmap(make_train(cfg)))(jax.random.split(jax.random.key(key), seeds))
 
 
+@pytest.mark.optimized
 def test_dqn_learns_cartpole():
     cfg = dqn.Config(total_steps=30_000, learning_starts=2_000, num_logs=10, eval_episodes=32)
     result = _train(dqn.make_train, cfg)
@@ -35,6 +36,7 @@ def test_ppo_learns_cartpole():
     assert float(result.eval.returns.mean(1).min()) > 200.0, result.eval.returns.mean(1)
 
 
+@pytest.mark.optimized
 def test_reinforce_learns_cartpole():
     cfg = reinforce.Config(num_envs=32, total_steps=640_000, num_logs=8, eval_episodes=32)
     result = _train(reinforce.make_train, cfg)
@@ -147,6 +149,7 @@ def test_evaluate_matches_a_python_rollout():
         assert total == float(res.returns[i])
 
 
+@pytest.mark.optimized
 def test_enumeration_mpc_balances_every_episode():
     env, params = jaxrl_ag.make("cartpole")
     ref = make_reference("cartpole", "mpc", env, params)

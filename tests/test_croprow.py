@@ -108,6 +108,7 @@ def _poses(rng, f, n):
                      np.clip(rng.normal(0, 0.05, n), -0.12, 0.12)], 1).astype(np.float32)
 
 
+@pytest.mark.optimized
 def test_lidar_matches_mujoco_mj_ray_1000_poses(scan_fn):
     """Headline: exact ray-vs-stalk LiDAR == MuJoCo's C ray caster on the exported MJCF scene (stalks as
     cylinders, soil as the plane z = 0): 5 fields x 200 poses x 1081 beams (poses with the

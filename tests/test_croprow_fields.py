@@ -46,6 +46,7 @@ def _one(fs, i):
 
 # The ground-truth case shares the fields and robot with the LiDAR one (its own part is the observation);
 # it runs with `make test-all`.
+@pytest.mark.optimized
 @pytest.mark.parametrize("tag", ["lidar", pytest.param("gt", marks=pytest.mark.slow)])
 def test_defaults_bit_identical_to_before(tag):
     """With every new option off, the default envs draw and return the same bits as before the options existed:

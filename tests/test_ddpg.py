@@ -71,6 +71,7 @@ def test_resume_from_checkpoint_is_bit_identical(tmp_path):
     assert not np.array_equal(_leaves(uncut.critic_params)[0], _leaves(state0.critic_params)[0])
 
 
+@pytest.mark.optimized
 def test_zero_learning_rates_leave_parameters_unchanged_and_seeds_and_hparams_vmap():
     cfg = ddpg.DDPGConfig(**_TINY)
     loop, _ = ddpg.make_loop(cfg)

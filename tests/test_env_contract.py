@@ -67,7 +67,9 @@ def _bad_actions(space, key, shape):
     return actions, jnp.sum(~jnp.isfinite(actions))
 
 
-@pytest.mark.parametrize("name", ENVS)
+# The crop row's fuzz steps its MJX physics and LiDAR long enough to run longer than it compiles.
+@pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.optimized) if n == "croprow" else n
+                                  for n in ENVS])
 def test_fuzz_no_nan_and_invalid_actions_counted(name):
     env, params = make(name)
     env = AutoReset(env)
@@ -120,6 +122,7 @@ def _rollout(env, params, key, batch, steps, policy_key):
 
 
 # Eager MJX steps the crop row op by op: minutes on 2 cores. make test-all runs it.
+@pytest.mark.optimized
 @pytest.mark.parametrize("name", [pytest.param("croprow", marks=pytest.mark.slow) if n == "croprow" else n
                                   for n in ENVS])
 def test_same_key_bit_identical_jitted_or_not(name):

@@ -4,8 +4,10 @@ import os
 import re
 
 import numpy as np
+import pytest
 
 
+@pytest.mark.optimized
 def test_readme_example_runs():
     path = os.path.join(os.path.dirname(__file__), "..", "README.md")
     blocks = re.findall(r"```python\n(.*?)```", open(path).read(), flags=re.S)
