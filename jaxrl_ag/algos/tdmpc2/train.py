@@ -254,24 +254,22 @@ def make_loop(cfg: Config) -> tuple[Loop, Any]:
     def iteration(state: TrainState, it: jax.Array):
         key, k_act, k_step, k_upd = jax.random.split(state.key, 4)
 
-        env_index = jnp.arange(n)
+        def with_reference(a: jax.Array, first_n: int) -> jax.Array:
+            """`a` (n, action_dim) with the first `first_n` envs' actions the reference's."""
+            ref_a = s.reference_act(state.obs, jax.random.split(jax.random.fold_in(k_act, 1), n))
+            return jnp.where((jnp.arange(n) < first_n)[:, None], ref_a, a)
 
         def seed_act(_):
             a = jax.random.uniform(k_act, (n, s.action_dim), minval=-1.0, maxval=1.0)
-            # the first num_seed_policy_envs envs act with the reference
-            if s.reference is not None:
-                ref_a = s.reference_act(state.obs,
-                                        jax.random.split(jax.random.fold_in(k_act, 1), n))
-                a = jnp.where((env_index < cfg.num_seed_policy_envs)[:, None], ref_a, a)
+            if s.reference is not None:  # the first num_seed_policy_envs envs act with it
+                a = with_reference(a, cfg.num_seed_policy_envs)
             return a, state.plan_mean
 
         def planned_act(_):
             a, mean = s.act_batch(state.params, state.obs, state.plan_mean,
                                   jax.random.split(k_act, n), False)
             if cfg.num_demo_envs:  # the first num_demo_envs envs keep demonstrating
-                ref_a = s.reference_act(state.obs,
-                                        jax.random.split(jax.random.fold_in(k_act, 1), n))
-                a = jnp.where((env_index < cfg.num_demo_envs)[:, None], ref_a, a)
+                a = with_reference(a, cfg.num_demo_envs)
             return a, mean
 
         action, plan_mean = jax.lax.cond(it < seed_iters, seed_act, planned_act, None)
