@@ -49,37 +49,51 @@ def test_ppo_continuous_actions_learn():
     assert float(result.eval.returns.mean()) > 100.0, result.eval.returns.mean()
 
 
-def test_zero_learning_rate_leaves_parameters_unchanged_and_hparams_vmap():
-    """Hyperparameters are arrays the run can be vmapped over; lr = 0 must leave the network as initialised."""
-    cfg = dqn.Config(total_steps=4_000, learning_starts=500, buffer_size=2_000, num_logs=4, eval_episodes=4)
+# One vmapped DQN run over three hyperparameter rows serves four tests (one compiled program): row 0 with
+# learning rate 0, row 1 with learning rate 1e-3, row 2 with eps_fraction = 0 (the config's, as a user sets it).
+_HP_CFG = dict(total_steps=4_000, learning_starts=1_500, buffer_size=2_000, num_logs=4, eval_episodes=2)
+
+
+@pytest.fixture(scope="module")
+def dqn_hparam_rows():
+    cfg = dqn.Config(**_HP_CFG)
+    no_decay = dqn.Config(**_HP_CFG, eps_fraction=0.0)
     loop, _ = dqn.make_loop(cfg)
-    hp = cfg.hparams()
-    batch = jax.tree.map(lambda x: jnp.stack([x, x]), hp).replace(learning_rate=jnp.array([0.0, 1e-3]))
-    train = jax.jit(jax.vmap(dqn.make_train(cfg)))
-    keys = jnp.stack([jax.random.key(0), jax.random.key(0)])
-    result = train(keys, batch)
+    rows = [cfg.hparams().replace(learning_rate=jnp.float32(0.0)),
+            cfg.hparams().replace(learning_rate=jnp.float32(1e-3)), no_decay.hparams()]
+    batch = jax.tree.map(lambda *x: jnp.stack([jnp.asarray(v, jnp.float32) for v in x]), *rows)
+    keys = jnp.stack([jax.random.key(0)] * 3)
+    result = jax.jit(jax.vmap(dqn.make_train(cfg)))(keys, batch)
     init = jax.vmap(loop.init)(keys, batch)
+    return no_decay, jax.device_get(result), jax.device_get(init)
+
+
+def test_zero_learning_rate_leaves_parameters_unchanged_and_hparams_vmap(dqn_hparam_rows):
+    """Hyperparameters are arrays the run can be vmapped over; lr = 0 must leave the network as initialised."""
+    _, result, init = dqn_hparam_rows
+    chex.assert_shape(result.metrics["loss"], (3, 4))
     for a, b in zip(jax.tree.leaves(result.state.params), jax.tree.leaves(init.params), strict=True):
         np.testing.assert_array_equal(np.asarray(a[0]), np.asarray(b[0]))
         assert not np.array_equal(np.asarray(a[1]), np.asarray(b[1]))
+        assert not np.array_equal(np.asarray(a[2]), np.asarray(b[2]))
 
 
 @pytest.mark.parametrize("algo", ["dqn", "ppo"])
 def test_resume_from_checkpoint_is_bit_identical(algo, tmp_path):
     if algo == "dqn":
-        cfg = dqn.Config(total_steps=6_000, learning_starts=500, buffer_size=2_000, num_logs=6)
+        cfg = dqn.Config(total_steps=4_000, learning_starts=500, buffer_size=2_000, num_logs=4)
         loop, _ = dqn.make_loop(cfg)
     else:
-        cfg = ppo.Config(num_envs=8, num_steps=16, total_steps=6 * 8 * 16 * 2, num_logs=6)
+        cfg = ppo.Config(num_envs=8, num_steps=16, total_steps=4 * 8 * 16 * 2, num_logs=4)
         loop, _ = ppo.make_loop(cfg)
-    run = jax.jit(loop.run, static_argnums=(1, 2))
     state0 = jax.jit(loop.init)(jax.random.key(3))
-    uncut, m_uncut = run(state0, 0, 6)
-    first, m1 = run(state0, 0, 2)
+    uncut, m_uncut = jax.jit(lambda s: loop.run(s, 0, 4))(state0)
+    half = jax.jit(loop.run, static_argnums=(2,))  # one program for both halves: start is an argument
+    first, m1 = half(state0, jnp.int32(0), 2)
     path = checkpoint.save(tmp_path / "ckpt", first)
     with pytest.raises(FileExistsError):
         checkpoint.save(path, first)  # never replaced without being asked
-    resumed, m2 = run(checkpoint.restore(path, state0), 2, 4)
+    resumed, m2 = half(checkpoint.restore(path, state0), jnp.int32(2), 2)
     for a, b in zip(jax.tree.leaves(uncut), jax.tree.leaves(resumed), strict=True):
         if jnp.issubdtype(a.dtype, jax.dtypes.prng_key):
             a, b = jax.random.key_data(a), jax.random.key_data(b)
@@ -88,20 +102,20 @@ def test_resume_from_checkpoint_is_bit_identical(algo, tmp_path):
         np.testing.assert_array_equal(np.asarray(m_uncut[k]), np.concatenate([m1[k], m2[k]]))
 
 
-def test_dqn_stores_the_final_observation_not_the_reset_one():
-    """s' of a terminal transition is the fallen state (|theta| > 12 deg or |x| > 2.4), not a fresh reset."""
-    cfg = dqn.Config(total_steps=2_000, learning_starts=1_000, buffer_size=2_000, num_logs=1)
-    loop, _ = dqn.make_loop(cfg)
-    state, _ = jax.jit(lambda k: loop.run(loop.init(k), 0, 1))(jax.random.key(0))
-    data = jax.tree.map(np.asarray, state.buffer.data)
-    term = data.terminated > 0
-    assert term.sum() > 20
-    nxt = data.next_obs[term]
-    assert np.all((np.abs(nxt[:, 2]) > 0.2094) | (np.abs(nxt[:, 0]) > 2.4))
-    # Non-terminal transitions follow the Euler step: x' = x + 0.02 * x_dot.
-    live = ~term
-    np.testing.assert_allclose(data.next_obs[live, 0], data.obs[live, 0] + 0.02 * data.obs[live, 1],
-                               atol=1e-5)
+def test_dqn_stores_the_final_observation_not_the_reset_one(dqn_hparam_rows):
+    """s' of a terminal transition is the fallen state (|theta| > 12 deg or |x| > 2.4), not a fresh reset:
+    the last 2,000 transitions of each hyperparameter row's run."""
+    _, result, _ = dqn_hparam_rows
+    for row in range(3):
+        data = jax.tree.map(lambda x, row=row: np.asarray(x[row]), result.state.buffer.data)
+        term = data.terminated > 0
+        assert term.sum() > 20
+        nxt = data.next_obs[term]
+        assert np.all((np.abs(nxt[:, 2]) > 0.2094) | (np.abs(nxt[:, 0]) > 2.4))
+        # Non-terminal transitions follow the Euler step: x' = x + 0.02 * x_dot.
+        live = ~term
+        np.testing.assert_allclose(data.next_obs[live, 0], data.obs[live, 0] + 0.02 * data.obs[live, 1],
+                                   atol=1e-5)
 
 
 @pytest.mark.parametrize(
@@ -233,34 +247,38 @@ def test_flat_optimiser_equals_the_per_leaf_chain():
               "v": jax.random.normal(keys[1], (64, 1))}
     flat, leaf = optim.clipped_adam(0.5, eps=1e-5), optax.chain(optax.clip_by_global_norm(0.5),
                                                                    optax.scale_by_adam(eps=1e-5))
-    p_flat, p_leaf, s_flat, s_leaf = params, params, flat.init(params), leaf.init(params)
-    for i, scale in enumerate((0.01, 3.0, 0.05, 10.0)):
-        grads = jax.tree.map(lambda x, i=i, s=scale: s * jax.random.normal(jax.random.fold_in(keys[2], i), x.shape),
-                             params)
+    @jax.jit  # one program for the four steps: the step index and the gradient scale are arguments
+    def both_steps(p_flat, s_flat, p_leaf, s_leaf, i, scale):
+        grads = jax.tree.map(lambda x: scale * jax.random.normal(jax.random.fold_in(keys[2], i), x.shape), params)
         p_flat, s_flat = optim.step(flat, p_flat, grads, s_flat, jnp.float32(1e-2))
         u, s_leaf = leaf.update(grads, s_leaf, p_leaf)
-        p_leaf = optax.apply_updates(p_leaf, jax.tree.map(lambda g: -1e-2 * g, u))
+        return p_flat, s_flat, optax.apply_updates(p_leaf, jax.tree.map(lambda g: -1e-2 * g, u)), s_leaf
+
+    p_flat, p_leaf, s_flat, s_leaf = params, params, flat.init(params), leaf.init(params)
+    for i, scale in enumerate((0.01, 3.0, 0.05, 10.0)):
+        p_flat, s_flat, p_leaf, s_leaf = both_steps(p_flat, s_flat, p_leaf, s_leaf, i, jnp.float32(scale))
     chex.assert_trees_all_equal_shapes(p_flat, params)
     chex.assert_trees_all_close(p_flat, p_leaf, rtol=1e-5, atol=1e-6)
     assert not np.allclose(np.asarray(p_flat["v"]), np.asarray(params["v"]))  # the steps moved the parameters
 
 
-def test_dqn_without_epsilon_decay_stays_finite():
+def test_dqn_without_epsilon_decay_stays_finite(dqn_hparam_rows):
     """eps_fraction = 0 means epsilon is eps_end from the first step (it used to be 0/0 = NaN)."""
-    cfg = dqn.Config(total_steps=2_000, learning_starts=500, buffer_size=2_000, num_logs=2, eval_episodes=2,
-                     eps_fraction=0.0)
-    result = jax.jit(dqn.make_train(cfg))(jax.random.key(0))
-    np.testing.assert_allclose(np.asarray(result.metrics["epsilon"]), cfg.eps_end, rtol=1e-6)
-    assert np.all(np.isfinite(np.asarray(result.metrics["loss"])))
+    cfg, result, _ = dqn_hparam_rows
+    assert cfg.eps_fraction == 0.0
+    np.testing.assert_allclose(np.asarray(result.metrics["epsilon"][2]), cfg.eps_end, rtol=1e-6)
+    assert np.all(np.isfinite(np.asarray(result.metrics["loss"][2, 1:])))
+    assert float(result.metrics["epsilon"][0, 0]) > cfg.eps_end + 0.1  # the other rows decay from 1
 
 
-def test_dqn_loss_averages_over_update_iterations_only():
+def test_dqn_loss_averages_over_update_iterations_only(dqn_hparam_rows):
     """An interval without updates logs NaN, not 0; a partly warm-up interval averages its updates only."""
-    cfg = dqn.Config(total_steps=4_000, learning_starts=1_500, buffer_size=2_000, num_logs=4, eval_episodes=2)
-    m = jax.tree.map(np.asarray, jax.jit(dqn.make_train(cfg))(jax.random.key(0)).metrics)
-    np.testing.assert_array_equal(m["update_iters"], [0, 50, 100, 100])  # 100 iterations of 10 envs each
-    assert np.isnan(m["loss"][0]) and np.all(np.isfinite(m["loss"][1:]))
-    np.testing.assert_allclose(m["loss"][1:], m["loss_sum"][1:] / m["update_iters"][1:], rtol=1e-6)
+    _, result, _ = dqn_hparam_rows
+    for row in range(3):
+        m = jax.tree.map(lambda x, row=row: np.asarray(x[row]), result.metrics)
+        np.testing.assert_array_equal(m["update_iters"], [0, 50, 100, 100])  # 100 iterations of 10 envs each
+        assert np.isnan(m["loss"][0]) and np.all(np.isfinite(m["loss"][1:]))
+        np.testing.assert_allclose(m["loss"][1:], m["loss_sum"][1:] / m["update_iters"][1:], rtol=1e-6)
 
 
 def _never_falls():
