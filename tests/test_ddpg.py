@@ -25,9 +25,10 @@ _TINY = dict(total_steps=480, buffer_size=400, learning_starts=80, num_logs=4, e
              actor_hidden=(16, 16), critic_hidden=(16, 16))
 
 
-def _call(fn, *args):
-    """fn(*args), compiled as runs.train compiles (LLVM -O1: a third of the compile time on the CPU)."""
-    return jax.jit(fn).lower(*args).compile(compiler_options=COMPILER_OPTIONS)(*args)
+def _call(fn, *args, options=None):
+    """fn(*args), compiled with the suite's settings (tests/conftest.py), or with `options` (COMPILER_OPTIONS:
+    as runs.train compiles, LLVM at -O1, for a run long enough that the faster code pays for the compile)."""
+    return jax.jit(fn).lower(*args).compile(compiler_options=options)(*args)
 
 
 def _leaves(tree):
@@ -42,7 +43,8 @@ def _leaves(tree):
 @pytest.mark.parametrize("cls", [pytest.param(ddpg.DDPGConfig, marks=pytest.mark.slow), ddpg.TD3Config])
 def test_learns_cartpole_continuous(cls):
     cfg = cls(**_SHORT)
-    result = _call(jax.vmap(ddpg.make_train(cfg)), jax.random.split(jax.random.key(0), 1))
+    result = _call(jax.vmap(ddpg.make_train(cfg)), jax.random.split(jax.random.key(0), 1),
+                   options=COMPILER_OPTIONS)
     chex.assert_shape(result.eval.returns, (1, 16))
     chex.assert_shape(result.metrics["episode_return"], (1, 5))
     learned = np.asarray(result.metrics["update_iters"])[0] > 0
@@ -57,8 +59,8 @@ def test_resume_from_checkpoint_is_bit_identical(tmp_path):
     loop, _ = ddpg.make_loop(cfg)
     state0 = _call(loop.init, jax.random.key(3))
     uncut, m_uncut = _call(lambda s: loop.run(s, 0, 4), state0)
-    run_two = jax.jit(loop.run, static_argnums=(2,)).lower(state0, jnp.int32(0), 2).compile(
-        compiler_options=COMPILER_OPTIONS)  # one program for both chunks: start is an argument
+    # one program for both chunks: start is an argument
+    run_two = jax.jit(loop.run, static_argnums=(2,)).lower(state0, jnp.int32(0), 2).compile()
     first, m1 = run_two(state0, jnp.int32(0))
     path = checkpoint.save(tmp_path / "ckpt", first)
     resumed, m2 = run_two(checkpoint.restore(path, state0), jnp.int32(2))
@@ -71,15 +73,16 @@ def test_resume_from_checkpoint_is_bit_identical(tmp_path):
     assert not np.array_equal(_leaves(uncut.critic_params)[0], _leaves(state0.critic_params)[0])
 
 
-@pytest.mark.optimized
 def test_zero_learning_rates_leave_parameters_unchanged_and_seeds_and_hparams_vmap():
+    """The initial parameters come from the same compiled program as the run, so the comparison is bit for
+    bit whatever XLA's passes do to the initialisers' float arithmetic."""
     cfg = ddpg.DDPGConfig(**_TINY)
     loop, _ = ddpg.make_loop(cfg)
     hp = jax.tree.map(lambda x: jnp.stack([x, x]), cfg.hparams())
     hp = hp.replace(actor_lr=jnp.array([0.0, 1e-3]), critic_lr=jnp.array([0.0, 1e-3]))
     keys = jnp.stack([jax.random.key(0), jax.random.key(0)])
-    result = _call(jax.vmap(ddpg.make_train(cfg)), keys, hp)
-    init = jax.vmap(loop.init)(keys, hp)
+    result, init = _call(lambda k, h: (jax.vmap(ddpg.make_train(cfg))(k, h), jax.vmap(loop.init)(k, h)),
+                         keys, hp)
     pairs = ((result.state.params.actor, init.params.actor), (result.state.critic_params, init.critic_params))
     for got, start in pairs:
         for a, b in zip(_leaves(got), _leaves(start), strict=True):
@@ -225,7 +228,8 @@ def test_ou_noise_has_its_stationary_variance():
         x = noise.ou_step(x, key, theta, sigma, dt)
         return x, x
 
-    _, xs = _call(lambda k: jax.lax.scan(body, jnp.zeros(n), jax.random.split(k, steps)), jax.random.key(0))
+    _, xs = _call(lambda k: jax.lax.scan(body, jnp.zeros(n), jax.random.split(k, steps)), jax.random.key(0),
+                  options=COMPILER_OPTIONS)  # 9M draws: the faster code pays for its compile
     xs = np.asarray(xs[100:], np.float64)  # 100 steps of burn-in: 0.85^100 ~ 1e-7
     want = noise.ou_stationary_variance(theta, sigma, dt)
     assert want == pytest.approx(sigma**2 / (theta * (2 - theta * dt)))
