@@ -445,9 +445,10 @@ def test_discount_from_episode_length_and_official_defaults():
 
 # --- training: learning and resume ------------------------------------------------------------------------
 
-def _chunked_run(cfg):
+def _chunked_run(cfg, evaluate=True, options=COMPILER_OPTIONS):
     """`cfg` on cartpole-continuous in chunks of one log interval, keeping every chunk's state and
-    metrics, then 8 evaluation episodes of the final parameters (the official protocol)."""
+    metrics, then (if `evaluate`) 8 evaluation episodes of the final parameters (the official protocol).
+    The chunk compiles with `options` (COMPILER_OPTIONS: as runs.train compiles, LLVM at -O1)."""
     loop, _ = tdmpc2.make_loop(cfg)
     k = loop.iters_per_log
 
@@ -455,13 +456,15 @@ def _chunked_run(cfg):
         return jax.lax.scan(loop.iteration, state, it0 + jnp.arange(k, dtype=jnp.int32))
 
     state = jax.jit(loop.init)(jax.random.key(0))
-    run = jax.jit(chunk).lower(state, jnp.int32(0)).compile(compiler_options=COMPILER_OPTIONS)
+    run = jax.jit(chunk).lower(state, jnp.int32(0)).compile(compiler_options=options)
     states, metrics = [state], []
     for i in range(cfg.num_logs):
         state, m = run(state, jnp.int32(i * k))
         states.append(state)
         metrics.append(m)
-    result = jax.jit(lambda p, key: tdmpc2.make_evaluate(cfg)(p, key, 8))(state.params, jax.random.key(7))
+    result = None
+    if evaluate:
+        result = jax.jit(lambda p, key: tdmpc2.make_evaluate(cfg)(p, key, 8))(state.params, jax.random.key(7))
     return cfg, run, k, states, metrics, result
 
 
@@ -473,8 +476,11 @@ def learned():
 
 @pytest.fixture(scope="module")
 def tiny_run():
-    """The tiny preset in 4 chunks: seeding, the pretraining burst, then online updates."""
-    return _chunked_run(tdmpc2.Config(**{**tdmpc2.Config.PRESETS["tiny"], "num_logs": 4}))
+    """The tiny preset in 4 chunks: seeding, the pretraining burst, then online updates. No evaluation (the
+    resume test compares states and metrics; it would compile the planner once more), and the chunk compiles
+    at the suite's settings (tests/conftest.py): it runs for a fraction of a second."""
+    return _chunked_run(tdmpc2.Config(**{**tdmpc2.Config.PRESETS["tiny"], "num_logs": 4}), evaluate=False,
+                        options=None)
 
 
 # Minutes of compiling and 4,000 planned steps on 2 cores: with `make test-all` (the CPU bar is
