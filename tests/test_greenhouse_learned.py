@@ -59,8 +59,9 @@ def test_crop_value_reward_telescopes_to_profit_plus_crop_gained():
     params = base.default_params.replace(weather_year=EVAL_WEATHER_YEARS[0])
     shaped = params.replace(reward_crop_value=1.0, reward_scale=100.0)
     key = jax.random.key(1)
-    s, rew, profit = jax.jit(lambda p: _season(base, p, key))(shaped)
-    _, rew0, profit0 = jax.jit(lambda p: _season(base, p, key))(params)
+    season = jax.jit(lambda p: _season(base, p, key))  # one program: the reward weights are arguments
+    s, rew, profit = season(shaped)
+    _, rew0, profit0 = season(params)
     _, s0 = base.reset(key, params)
     gained = float(ge.crop_value(s.y, params) - ge.crop_value(s0.y, params))
     assert gained > 0  # a day of growth
@@ -85,7 +86,8 @@ def test_policy_file_round_trip_acts_identically(tmp_path):
 
     cfg = ddpg.TD3Config(env="cartpole-continuous", **ddpg.TD3Config.PRESETS["tiny"])
     loop, _ = ddpg.make_loop(cfg)
-    params = loop.init(jax.random.key(0)).params  # fresh weights and statistics: what is stored is what acts
+    # fresh weights and statistics: what is stored is what acts (jitted: one program, not one per op)
+    params = jax.jit(loop.init)(jax.random.key(0)).params
     stats = params.obs_stats.replace(mean=params.obs_stats.mean + 0.5)  # non-default statistics travel too
     params = params.replace(obs_stats=stats)
     stem = str(tmp_path / "policy")
@@ -93,7 +95,7 @@ def test_policy_file_round_trip_acts_identically(tmp_path):
     algo, cfg2, params2, meta = load_policy(stem)
     assert algo == "td3" and cfg2 == cfg and meta == {"note": "tiny"}
     obs = jax.random.normal(jax.random.key(1), (16, 4))
-    act = jax.vmap(ddpg.make_act(cfg), in_axes=(None, 0, None))
+    act = jax.jit(jax.vmap(ddpg.make_act(cfg), in_axes=(None, 0, None)))  # one program for both parameter sets
     k = jax.random.key(2)
     np.testing.assert_array_equal(np.asarray(act(params, obs, k)), np.asarray(act(params2, obs, k)))
     assert os.path.getsize(stem + ".msgpack") < 100_000 and json.load(open(stem + ".json"))["algo"] == "td3"
