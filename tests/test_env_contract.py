@@ -40,7 +40,9 @@ MAKE = {
 # CPU, so "croprow" gets 10^4 here; "croprow-gt" (the same robot, field and reward) gets the full 10^5.
 # "walker" (16 MJX forward passes, each with a contact solve, per env-step) gets 5 * 10^3; tests/test_walker.py
 # fuzzes it further from extreme states.
-FUZZ = {"croprow": (25, 400), "walker": (25, 200)}
+# "greenhouse" (12 RK4 sub-steps per env-step; max_steps 240 here) gets 3 * 10^4: 300 steps hold each env's
+# whole episode, its truncation and its reset.
+FUZZ = {"croprow": (25, 400), "walker": (25, 200), "greenhouse": (100, 300)}
 
 
 def make(name):
