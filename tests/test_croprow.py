@@ -20,12 +20,26 @@ ROW = 120.0
 NMAX = F.max_per_row(ROW, 9.0)
 
 
+FIELD_BATCH = 64
+
+
+@jax.jit
+def _sample_fields(keys, p):
+    """One field of FieldParams `p` per key (FIELD_BATCH keys): one compiled program for the module's fields."""
+    return jax.vmap(lambda k: F.sample_field(k, p, ROW, NMAX))(keys)
+
+
 def _field(seed):
-    return F.sample_field(jax.random.key(seed), F.FieldParams(), ROW, NMAX)
+    """A default field: the first of the batch drawn from key(seed)."""
+    return jax.tree.map(lambda a: a[0], _sample_fields(jax.random.split(jax.random.key(seed), FIELD_BATCH),
+                                                       F.FieldParams()))
+
+
+_soil_height = jax.jit(F.soil_height)
 
 
 def test_field_ranges_sorted_and_soil_slope():
-    fs = jax.vmap(lambda k: F.sample_field(k, F.FieldParams(), ROW, NMAX))(jax.random.split(jax.random.key(1), 64))
+    fs = _sample_fields(jax.random.split(jax.random.key(1), FIELD_BATCH), F.FieldParams())
     sp, dens, ph = np.asarray(fs.spacing), np.asarray(fs.density), np.asarray(fs.plant_height)
     assert sp.min() >= 0.7 and sp.max() <= 1.0 and dens.min() >= 4 and dens.max() <= 9
     assert ph.min() >= 0.4 and ph.max() <= 1.6
@@ -48,7 +62,7 @@ def test_field_ranges_sorted_and_soil_slope():
         rms = math.sqrt(np.mean(dzx**2) + np.mean(dzy**2))
         assert math.degrees(math.atan(rms)) <= 5.0 * 1.05
         np.testing.assert_allclose(rms, math.tan(float(f.rms_slope)), rtol=0.1)  # finite grid: ~ a few %
-        np.testing.assert_allclose(np.asarray(F.soil_height(f, jnp.asarray(gx[:50, 3]), jnp.asarray(gy[:50, 3]))),
+        np.testing.assert_allclose(np.asarray(_soil_height(f, jnp.asarray(gx[:50, 3]), jnp.asarray(gy[:50, 3]))),
                                    hgt[:50, 3], atol=1e-5)
     a = _field(3)
     b = _field(3)
@@ -62,7 +76,7 @@ def test_first_stalk_is_searchsorted(along_jitter):
     """`lidar.first_stalk` (the windows' O(1) search, from the field's layout) == jnp.searchsorted for queries all
     along and beyond the rows, on and just past stalks, at jitters up to the limit."""
     p = F.FieldParams(along_jitter=along_jitter)
-    fs = jax.vmap(lambda k: F.sample_field(k, p, ROW, NMAX))(jax.random.split(jax.random.key(5), 64))
+    fs = _sample_fields(jax.random.split(jax.random.key(5), FIELD_BATCH), p)
     np.testing.assert_array_equal(np.asarray(fs.count), np.asarray(fs.valid).sum(-1))
     q = jnp.asarray(np.random.default_rng(1).uniform(-10.0, ROW + 20.0, (64, 48)), jnp.float32)
     q = q.at[:, :8].set(fs.x[:, 0, 100:108]).at[:, 8:16].set(jnp.nextafter(fs.x[:, 3, 400:408], jnp.inf))
@@ -391,9 +405,18 @@ def planar_gt():
     return env, env.default_params
 
 
+GT_RESETS = 500  # the batch of the GT env's compiled reset, shared by the tests that draw start states
+
+
+@functools.cache
+def _gt_programs(env):
+    """The GT env's reset of GT_RESETS keys and its single step, each compiled once for the module."""
+    return jax.jit(jax.vmap(env.reset, in_axes=(0, None))), jax.jit(env.step)
+
+
 def _drive(env, params, key, steps, const, gains):
     """Roll out a = clip(const + gains . (heading error rad, distance error m, + = left)) on the GT obs; stops
-    updating once terminated."""
+    updating once terminated. Returns (reward, terminated, info) per step and the start x0, batched."""
 
     def run(params, key, const, gains):
         obs, s = env.reset(key, params)
@@ -406,16 +429,40 @@ def _drive(env, params, key, steps, const, gains):
             keep = lambda new, old: jax.tree.map(lambda u, w: jnp.where(done, w, u), new, old)  # noqa: E731
             return (keep(ts.state, s), ts.obs, done | ts.terminated), (ts.reward, ts.terminated, ts.info)
 
-        return jax.lax.scan(body, (s, obs, jnp.zeros((), bool)), jax.random.split(key, steps))[1]
+        return jax.lax.scan(body, (s, obs, jnp.zeros((), bool)), jax.random.split(key, steps))[1] + (s.x0,)
 
     return jax.jit(jax.vmap(run, in_axes=(0, None, 0, 0)))(params, key, const, gains)
 
 
-def test_reward_is_eq_3_10_and_collision_causes(planar_gt):
+# Each cause provoked alone on the 120 m rows, (params replacements, constant action), and a PD drive
+# (gains on the heading and distance errors) down the whole row: one compiled rollout for both tests below.
+DRIVE_CASES = {
+    "contact": ({"contact_ends_episode": True}, [1.0, 1.0], [0.0, 0.0]),
+    "stall": ({}, [1.0, 1.0], [0.0, 0.0]),  # the same turn into the row, stalks rigid: blocked, then stalled
+    "lateral": ({"d_max": 0.05}, [1.0, 1.0], [0.0, 0.0]),
+    "tilt": ({"tilt_max": 1e-4, "soil_rms_slope_max_deg": 4.0}, [0.0, 0.0], [0.0, 0.0]),
+    "complete": ({}, [1.0, 0.0], [-1.5, -3.0]),
+}
+DRIVE_STEPS = 1300  # 120 m at 1 m/s from x0 >= 0, 0.1-s steps, plus the speed lag
+
+
+@pytest.fixture(scope="module")
+def gt_drives(planar_gt):
     env, p = planar_gt
+    ps = [p.replace(**c[0]) for c in DRIVE_CASES.values()]
+    stacked = jax.tree.map(lambda *xs: jnp.stack([jnp.asarray(x) for x in xs]), *ps)
+    const = jnp.asarray([c[1] for c in DRIVE_CASES.values()], jnp.float32)
+    gains = jnp.asarray([c[2] for c in DRIVE_CASES.values()], jnp.float32)
+    r, term, info, x0 = _drive(env, stacked, jax.random.key(5), DRIVE_STEPS, const, gains)
+    return np.asarray(r), np.asarray(term), jax.tree.map(np.asarray, info), np.asarray(x0)
+
+
+def test_reward_is_eq_3_10_and_collision_causes(planar_gt, gt_drives):
+    env, p = planar_gt
+    resets, step = _gt_programs(env)
     # one step ahead: no collision, reward = exp(-(1 - v)^2 / 0.1) / (1 + exp(2 w^2)) on the measured v, w
-    obs, s = env.reset(jax.random.key(3), p)
-    ts = env.step(jax.random.key(4), s, jnp.array([1.0, 0.3]), p)
+    obs, s = jax.tree.map(lambda a: a[0], resets(jax.random.split(jax.random.key(3), GT_RESETS), p))
+    ts = step(jax.random.key(4), s, jnp.array([1.0, 0.3]), p)
     v, w = float(ts.obs[0]), float(ts.obs[1])
     ref = math.exp(-((1.0 - v) ** 2) / 0.1) / (1 + math.exp(2.0 * w * w))
     np.testing.assert_allclose(float(ts.reward), ref, rtol=1e-5)
@@ -427,50 +474,43 @@ def test_reward_is_eq_3_10_and_collision_causes(planar_gt):
     assert info["penalty_collision"] == 0.0
     np.testing.assert_allclose(float(ts.reward), info["reward_speed"] / (1 + math.exp(info["penalty_turn"])),
                                rtol=1e-6)
-    # each cause provoked alone: (params, constant action)
-    cases = {
-        "contact": (p.replace(contact_ends_episode=True), [1.0, 1.0]),
-        "stall": (p, [1.0, 1.0]),  # the same turn into the row, stalks rigid: blocked, then stalled
-        "lateral": (p.replace(d_max=0.05), [1.0, 1.0]),
-        "tilt": (p.replace(tilt_max=1e-4, soil_rms_slope_max_deg=4.0), [0.0, 0.0]),
-    }
-    stacked = jax.tree.map(lambda *xs: jnp.stack([jnp.asarray(x) for x in xs]), *[c[0] for c in cases.values()])
-    const = jnp.asarray([c[1] for c in cases.values()], jnp.float32)
-    r, term, info = _drive(env, stacked, jax.random.key(5), 60, const, jnp.zeros((len(cases), 2)))
-    term, codes, r = np.asarray(term), np.asarray(info["collision_cause"]), np.asarray(r)
+    # each cause provoked alone
+    r, term, info, _ = gt_drives
+    cases = [c for c in DRIVE_CASES if c != "complete"]
+    codes = info["collision_cause"]
     for i, cause in enumerate(cases):
         assert term[i].any(), cause
         k = int(np.argmax(term[i]))
         assert CAUSES[codes[i, k]] == cause, (cause, CAUSES[codes[i, k]])
         assert r[i, k] < 1e-20  # collision step: eq. 3.10 with lambda_c = 50 -> below exp(-50)
         np.testing.assert_allclose(info["penalty_collision"][i, k], 50.0)
-    contact, stall = list(cases).index("contact"), list(cases).index("stall")
-    first = int(np.argmax(np.asarray(info["stalk_contact"])[stall]))  # the first step into a stalk
+    contact, stall = cases.index("contact"), cases.index("stall")
+    first = int(np.argmax(info["stalk_contact"][stall]))  # the first step into a stalk
     assert int(np.argmax(term[contact])) == first  # the contact rule ends the episode there
     assert int(np.argmax(term[stall])) == first + int(p.stall_steps) - 1  # the rigid stalk: stall steps later
 
 
-def test_episode_start_and_completion_info(planar_gt):
+def test_episode_start_and_completion_info(planar_gt, gt_drives):
+    """Start positions x0 ~ U(0, 4 m); the PD drive down the 120 m row ends by completion (not a collision),
+    with distance = row length - x0 and row_distance = the full row, never decreasing."""
     env, p = planar_gt
-    x0 = np.asarray(jax.vmap(lambda k: env.reset(k, p)[1].x0)(jax.random.split(jax.random.key(0), 500)))
+    x0 = np.asarray(_gt_programs(env)[0](jax.random.split(jax.random.key(0), GT_RESETS), p)[1].x0)
     assert x0.min() >= 0 and x0.max() <= 4.0 and x0.std() > 1.0
-    short = CropRow(gt=True, planar=True, row_length=10.0)
-    batched = jax.tree.map(lambda a: jnp.asarray(a)[None], p)
-    r, term, info = _drive(short, batched, jax.random.key(1), 200, jnp.array([[1.0, 0.0]]), jnp.array([[-1.5, -3.0]]))
-    term = np.asarray(term)[0]
+    _, term, info, x0 = gt_drives
+    i = list(DRIVE_CASES).index("complete")
+    term = term[i]
     k = int(np.argmax(term))
-    assert term.any() and bool(np.asarray(info["completion"])[0, k]) and not bool(np.asarray(info["collision"])[0, k])
-    x0 = float(short.reset(jax.random.key(1), p)[1].x0)
-    np.testing.assert_allclose(float(info["distance"][0, k]), 10.0 - x0, atol=0.15)
-    assert float(info["row_distance"][0, k]) == 10.0  # as the thesis's Table 1: a completed row counts in full
-    assert np.all(np.diff(np.asarray(info["row_distance"])[0, : k + 1]) >= 0)
+    assert term.any() and bool(info["completion"][i, k]) and not bool(info["collision"][i, k])
+    np.testing.assert_allclose(float(info["distance"][i, k]), ROW - float(x0[i]), atol=0.15)
+    assert float(info["row_distance"][i, k]) == ROW  # as the thesis's Table 1: a completed row counts in full
+    assert np.all(np.diff(info["row_distance"][i, : k + 1]) >= 0)
 
 
 def _lane_field(y_row=0.35, radius=0.01, density=1.0):
     """A regular field: rows at y = +-y_row, +-3 y_row, stalks every 1/density m, all of one radius."""
     p = F.FieldParams(spacing_min=2 * y_row, spacing_max=2 * y_row, density_min=density, density_max=density,
                       radius_min=radius, radius_max=radius, along_jitter=0.0, lateral_jitter=0.0)
-    return F.sample_field(jax.random.key(0), p, ROW, NMAX)
+    return jax.tree.map(lambda a: a[0], _sample_fields(jax.random.split(jax.random.key(0), FIELD_BATCH), p))
 
 
 def test_contact_footprint_is_the_terrasentia_outline():
@@ -593,9 +633,10 @@ def test_gt_observation_follows_the_thesis_conventions(planar_gt):
     """The GT features as the thesis gives them (sec. 4.3): heading error normalised to [-1, 1] (yaw / pi),
     distance error + = right of the centreline; speed and yaw rate as measured."""
     env, p = planar_gt
+    resets, step = _gt_programs(env)
     p = p.replace(y0_max=0.2, yaw0_max=0.5)
-    obs, s = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(jax.random.key(4), 64), p)
-    chex.assert_shape(obs, (64, 4))
+    obs, s = resets(jax.random.split(jax.random.key(4), GT_RESETS), p)
+    chex.assert_shape(obs, (GT_RESETS, 4))
     y, yaw = np.asarray(s.robot.y), np.asarray(s.robot.yaw)
     np.testing.assert_array_equal(np.asarray(obs[:, 3]), -y)
     np.testing.assert_allclose(np.asarray(obs[:, 2]), yaw / np.pi, rtol=1e-6)
@@ -605,23 +646,44 @@ def test_gt_observation_follows_the_thesis_conventions(planar_gt):
     for sign in (1.0, -1.0):
         one = jax.tree.map(lambda a: a[0], s)
         one = one.replace(robot=one.robot.replace(yaw=jnp.float32(sign * (math.pi - 0.1))))
-        ts = env.step(jax.random.key(0), one, jnp.zeros(2), p)
+        ts = step(jax.random.key(0), one, jnp.zeros(2), p)
         np.testing.assert_allclose(float(ts.obs[2]), sign * (1 - 0.1 / math.pi), atol=1e-3)
 
 
-def test_to_mjcf_state_rebuilds_the_scan():
-    """to_mjcf(state) on a rough field: MuJoCo's ray caster on it reproduces the env's own scan."""
+SPARSE_RESETS = 64
+
+
+@pytest.fixture(scope="module")
+def sparse_lidar():
+    """The planar LiDAR env ("sparse" kernel) and its reset of SPARSE_RESETS keys, compiled once: (obs, state,
+    beam origin (B, 3), beam directions (B, 1081, 3)) of each start pose."""
     env = CropRow(gt=False, planar=True, lidar_mode="sparse")
+
+    def rays(s):
+        x, y, z, yaw, pitch, roll = env.pose(s)
+        return L.beam_rays(jnp.stack([x, y, z]), L.rotation(yaw, pitch, roll),
+                           jnp.asarray(M.LIDAR_MOUNT, jnp.float32), jnp.asarray(L.beam_angles()))
+
+    @jax.jit
+    def resets(keys, p):
+        obs, s = jax.vmap(env.reset, in_axes=(0, None))(keys, p)
+        return (obs, s, *jax.vmap(rays)(s))
+
+    return env, resets
+
+
+def test_to_mjcf_state_rebuilds_the_scan(sparse_lidar):
+    """to_mjcf(state) on a rough field: MuJoCo's ray caster on it reproduces the env's own scan (3 starts of a
+    batch)."""
+    env, resets = sparse_lidar
     p = env.default_params.replace(soil_rms_slope_max_deg=5.0, yaw0_max=0.3)
-    for seed in range(3):
-        obs, one = env.reset(jax.random.key(seed), p)
+    obs_b, s_b, o_b, dirs_b = resets(jax.random.split(jax.random.key(0), SPARSE_RESETS), p)
+    for i in np.argsort(-np.asarray(s_b.x0))[:3]:  # those farthest into the row: stalks in view behind too
+        obs, one, o, dirs = jax.tree.map(lambda a, i=i: a[int(i)], (obs_b, s_b, o_b, dirs_b))
         m = M.scene_model(env.to_mjcf(one))
         assert m.ngeom == int(np.asarray(one.field.valid).sum()) + 1 + 5  # stalks + ground + chassis + wheels
         d = mujoco.MjData(m)
         mujoco.mj_forward(m, d)
-        x, y, z, yaw, pitch, roll = env.pose(one)
-        o, dirs = L.beam_rays(jnp.stack([x, y, z]), L.rotation(yaw, pitch, roll),
-                              jnp.asarray(M.LIDAR_MOUNT, jnp.float32), jnp.asarray(L.beam_angles()))
         gid = np.zeros(L.N_BEAMS, np.int32)
         dist = np.zeros(L.N_BEAMS)
         mujoco.mj_multiRay(m, d, np.asarray(o, np.float64), np.asarray(dirs, np.float64).reshape(-1),
@@ -677,14 +739,14 @@ def test_start_beyond_row_end_rejected():
 # --- references ---------------------------------------------------------------------------------------------
 
 
-def test_lidar_row_lines_estimate_the_true_errors():
+def test_lidar_row_lines_estimate_the_true_errors(sparse_lidar):
     """The LiDAR PID's row-line fit recovers the true distance/heading error of random lane poses."""
     from jaxrl_ag.algos.croprow_pid import PIDGains, row_lines
 
-    env = CropRow(gt=False, planar=True, lidar_mode="sparse")
+    env, resets = sparse_lidar
     p = env.default_params.replace(y0_max=0.12, yaw0_max=0.2)
-    obs, s = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(jax.random.key(7), 64), p)
-    d, th = jax.vmap(lambda o: row_lines(PIDGains(), o))(obs)
+    obs, s, _, _ = resets(jax.random.split(jax.random.key(7), SPARSE_RESETS), p)
+    d, th = jax.jit(jax.vmap(lambda o: row_lines(PIDGains(), o)))(obs)
     err_d = np.abs(np.asarray(d) - np.asarray(s.robot.y))
     err_th = np.abs(np.asarray(th) - np.asarray(s.robot.yaw))
     assert np.median(err_d) < 0.02 and err_d.max() < 0.08, (np.median(err_d), err_d.max())
@@ -790,6 +852,6 @@ def test_solver_caps_validated_and_threaded_to_mjx(monkeypatch):
     monkeypatch.setattr(R, "step", spy)
     env = CropRow(gt=True, planar=True, n_sub=5, solver_iterations=2, ls_iterations=3)
     p = env.default_params
-    _, s = env.reset(jax.random.key(0), p)
+    s = jax.eval_shape(lambda k: env.reset(k, p)[1], jax.random.key(0))
     jax.eval_shape(lambda s: env.step(jax.random.key(1), s, jnp.zeros(2), p).obs, s)
     assert seen == [(5, 2, 3)]
