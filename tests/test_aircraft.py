@@ -372,6 +372,10 @@ def test_fuzz_extreme_actions_and_states():
     assert int(counted) == int(expected) > 0
 
 
+# test_env_contract.py's test_same_key_bit_identical_jitted_or_not[aircraft] asserts all three (eager == jitted
+# bit for bit, jitted twice the same, another key another run) on this env wrapped, batched and twice as long;
+# make test-all keeps this unwrapped, unbatched form.
+@pytest.mark.slow
 @pytest.mark.optimized
 def test_determinism_jitted_vs_eager():
     env, p = jaxrl_ag.make("aircraft")

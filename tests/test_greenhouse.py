@@ -175,6 +175,10 @@ def test_bounds_under_any_action():
     assert xc.min() > 0.0
 
 
+# test_env_contract.py's test_same_key_bit_identical_jitted_or_not[greenhouse] asserts both (the same key gives
+# the same run, another key another observation) on this env, jitted and eagerly, 60 steps of 4 envs; make
+# test-all keeps this eager, unbatched form.
+@pytest.mark.slow
 def test_deterministic_in_key_and_weather_differs():
     env, params = jaxrl_ag.make("greenhouse")
     a = jnp.array([800.0, 20.0, 85.0])
