@@ -63,16 +63,18 @@ def check(name: str) -> dict:
     loop, _ = spec.make_loop(split)
     run = jax.jit(loop.run, static_argnums=(2,))
     state0 = jax.jit(loop.init)(key)
+
+    def rest_of_run(state):  # the intervals after the first, one a call of the same compiled chunk
+        for i in range(1, loop.num_logs):
+            state, _ = run(state, i, 1)
+        return state
+
     first, _ = run(state0, 0, 1)
-    uncut = first
-    for i in range(1, loop.num_logs):
-        uncut, _ = run(uncut, i, 1)
+    uncut = rest_of_run(first)
     with tempfile.TemporaryDirectory() as d:
         path = checkpoint.save(f"{d}/ckpt", first)
         restored = checkpoint.restore(path, state0)
-    resumed = restored
-    for i in range(1, loop.num_logs):
-        resumed, _ = run(resumed, i, 1)
+    resumed = rest_of_run(restored)
     out["resume_bit_identical"] = _leaves_equal(uncut, resumed)
     out["restored_sharding_kept"] = str(jax.tree.leaves(restored.env_state)[0].sharding) == str(
         jax.tree.leaves(first.env_state)[0].sharding)

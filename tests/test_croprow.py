@@ -29,10 +29,10 @@ def _sample_fields(keys, p):
     return jax.vmap(lambda k: F.sample_field(k, p, ROW, NMAX))(keys)
 
 
-def _field(seed):
-    """A default field: the first of the batch drawn from key(seed)."""
-    return jax.tree.map(lambda a: a[0], _sample_fields(jax.random.split(jax.random.key(seed), FIELD_BATCH),
-                                                       F.FieldParams()))
+def _field(seed, p=None):
+    """A field of FieldParams `p` (default: the defaults): the first of the batch drawn from key(seed)."""
+    p = F.FieldParams() if p is None else p
+    return jax.tree.map(lambda a: a[0], _sample_fields(jax.random.split(jax.random.key(seed), FIELD_BATCH), p))
 
 
 _soil_height = jax.jit(F.soil_height)
@@ -510,7 +510,7 @@ def _lane_field(y_row=0.35, radius=0.01, density=1.0):
     """A regular field: rows at y = +-y_row, +-3 y_row, stalks every 1/density m, all of one radius."""
     p = F.FieldParams(spacing_min=2 * y_row, spacing_max=2 * y_row, density_min=density, density_max=density,
                       radius_min=radius, radius_max=radius, along_jitter=0.0, lateral_jitter=0.0)
-    return jax.tree.map(lambda a: a[0], _sample_fields(jax.random.split(jax.random.key(0), FIELD_BATCH), p))
+    return _field(0, p)
 
 
 def test_contact_footprint_is_the_terrasentia_outline():
