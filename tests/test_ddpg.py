@@ -4,7 +4,10 @@ with each episode, s' is the final observation through terminations and truncati
 actor and targets every `policy_delay` critic updates. Budgets are CPU-sized; the full runs are in
 benchmarks/cartpole/ddpg.py."""
 
+import re
+
 import chex
+import flax.linen as nn
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -12,7 +15,7 @@ import pytest
 
 import jaxrl_ag
 from jaxrl_ag.algos import ddpg
-from jaxrl_ag.algos.common import checkpoint, noise
+from jaxrl_ag.algos.common import checkpoint, networks, noise
 from jaxrl_ag.algos.common import running_stats as rs
 from jaxrl_ag.algos.common.loop import COMPILER_OPTIONS
 from jaxrl_ag.algos.common.networks import scale_action
@@ -216,6 +219,24 @@ def test_td_target_equals_a_numpy_transcription(twin):
     np.testing.assert_allclose(np.asarray(y), want, rtol=1e-5, atol=1e-5)
     # terminated rows carry the reward alone
     np.testing.assert_array_equal(np.asarray(y)[[1, 4]], np.asarray(reward)[[1, 4]])
+
+
+def test_orthogonal_init_is_flax_s_one_matrix_at_a_time_under_vmap():
+    """The networks' orthogonal initialiser draws flax's values, also vmapped over seeds and stacked
+    critics, and there each QR factorises one matrix: a batched QR stalls TD3's twin critics split
+    across CPU devices (networks.orthogonal)."""
+    keys = jax.random.split(jax.random.key(0), 6).reshape(2, 3)  # (seeds, critics)
+    shape = (7, 4)
+    ours = jax.vmap(jax.vmap(lambda k: networks.orthogonal(2.0)(k, shape)))
+    theirs = jax.vmap(jax.vmap(lambda k: nn.initializers.orthogonal(2.0)(k, shape)))
+    w = jax.jit(ours)(keys)
+    chex.assert_shape(w, (2, 3, 7, 4))
+    np.testing.assert_array_equal(w, theirs(keys))
+    np.testing.assert_allclose(np.einsum("scki,sckj->scij", w, w),  # W^T W = gain^2 I
+                               np.broadcast_to(4.0 * np.eye(4), (2, 3, 4, 4)), atol=1e-5)
+    qr_out_ranks = [len(dims.split(",")) for line in str(jax.make_jaxpr(ours)(keys)).splitlines()
+                    if "= qr[" in line for dims in re.findall(r"f32\[([\d,]+)\]", line.split("=")[0])]
+    assert qr_out_ranks and set(qr_out_ranks) == {2}, qr_out_ranks
 
 
 def test_ou_noise_has_its_stationary_variance():

@@ -27,8 +27,7 @@ from jaxrl_ag.algos.common import sharding
 HERE = os.path.dirname(__file__)
 # TD-MPC2 refuses devices > 1 (docs/algos/tdmpc2.md): its plans pick elites by rank, so a run whose
 # gradient sums are ordered otherwise does not stay within 1e-5 of the one-device run.
-# TD3's twin critics stop in an all-reduce when split (DDPGConfig refuses devices > 1 with them).
-ALGOS = [name for name in list_algos() if name not in ("tdmpc2", "td3")]
+ALGOS = [name for name in list_algos() if name != "tdmpc2"]
 
 
 # PPO in `make test`; the others share its sharding code and run with `make test-all` (the 8-device CPU

@@ -279,11 +279,6 @@ class DDPGConfig(C.VectorStepSchedule):
                   f"{name}.batch_size ({self.batch_size}) is larger than the buffer "
                   f"({self.buffer_size})")
         C.check_devices(self, "num_envs", "batch_size")
-        # Split over 8 CPU devices, the twin critics' program stops in an all-reduce that one device
-        # never reaches (jax 0.10.2, tests/sharded_runs.py; one critic runs). Refused until that is
-        # understood.
-        C.require(self.devices == 1 or not self.twin_critics,
-                  f"{name}: twin_critics does not run split across devices yet; use devices=1")
         C.require(self.num_envs <= self.buffer_size,
                   f"{name}.num_envs ({self.num_envs}) exceeds buffer_size "
                   f"({self.buffer_size}): one write would hit a ring slot twice")

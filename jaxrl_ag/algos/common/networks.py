@@ -24,11 +24,35 @@ def activation(name: str) -> Callable[[jax.Array], jax.Array]:
     return ACTIVATIONS[name]
 
 
+def orthogonal(scale: float = 1.0) -> Callable[..., jax.Array]:
+    """`flax.linen.initializers.orthogonal(scale)` with the same values, drawn one matrix at a time
+    under `vmap` (over seeds or stacked critics) instead of as one batched QR.
+
+    On the CPU, jaxlib's LAPACK QR kernel spreads a batch over the thread pool that also runs the
+    devices of a run split across several CPU devices; devices inside that kernel then wait for pool
+    threads that the other devices hold in an all-reduce, and the run never returns (jax 0.10.2: TD3's
+    two critics split over 8 devices). One matrix at a time runs inside the calling thread.
+    """
+    base = nn.initializers.orthogonal(scale)
+
+    def init(key: jax.Array, shape: Sequence[int], dtype=jnp.float32) -> jax.Array:
+        @jax.custom_batching.custom_vmap
+        def draw(key):
+            return base(key, shape, dtype)
+
+        @draw.def_vmap
+        def _draw_each(axis_size, in_batched, key):
+            return jax.lax.map(draw, key), True
+
+        return draw(key)
+
+    return init
+
+
 def _dense(features: int, scale: float = np.sqrt(2)) -> nn.Dense:
     # Orthogonal init with gain sqrt(2) for hidden layers (Engstrom et al. 2020, "Implementation
     # Matters in Deep Policy Gradients", sec. 3; the PureJaxRL/CleanRL default).
-    return nn.Dense(features, kernel_init=nn.initializers.orthogonal(scale),
-                    bias_init=nn.initializers.zeros)
+    return nn.Dense(features, kernel_init=orthogonal(scale), bias_init=nn.initializers.zeros)
 
 
 class MLP(nn.Module):
