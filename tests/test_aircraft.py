@@ -479,6 +479,58 @@ def test_pursuit_assist_adds_the_action_to_the_pursuit_pilot_and_reward_scale_sc
         jaxrl_ag.make("aircraft", reward_scale=0.0)
 
 
+def test_assist_options_default_to_the_reference_pilot_and_do_what_they_say():
+    """lead_pursuit's options at their defaults are the reference pilot bit for bit; the turn-aware
+    lead is the target model's own arc; the afterburner rule keeps the throttle at or below military
+    inside the distance (or off the nose) and is the reference beyond it."""
+    from jaxrl_ag.envs.aircraft.pursuit import lead_displacement, lead_pursuit
+
+    names = ("close_behind", "large_distance_ahead", "large_distance_behind", "turning_target")
+    _, s0 = sc.scenario_batch(P, names)
+    pilot = jax.jit(jax.vmap(lambda s, o: lead_pursuit(P, s, o[0], o[1], o[2]), in_axes=(0, None)))
+    ref = np.asarray(jax.jit(jax.vmap(lambda s: lead_pursuit(P, s)))(s0))
+    np.testing.assert_array_equal(np.asarray(pilot(s0, jnp.array([0.0, 180.0, 0.0]))), ref)
+    fuel = np.asarray(pilot(s0, jnp.array([20_000.0, 180.0, 0.0])))
+    assert ref[0, 1] > 0.5 and fuel[0, 1] <= 0.0  # 2 km away: afterburner in the reference only
+    np.testing.assert_array_equal(fuel[1], ref[1])  # 40 km away: the reference
+    off_nose = np.asarray(pilot(s0, jnp.array([0.0, 45.0, 0.0])))
+    assert ref[2, 1] > 0.5 and off_nose[2, 1] <= 0.0  # 25 km behind: no afterburner off the nose
+    t = jax.tree.map(lambda x: x[3], s0.target)
+    leads = jnp.array([0.5, 7.0, 15.0])
+    arc = jax.jit(jax.vmap(lambda dt: lead_displacement(t, dt, 1.0)))(leads)
+    moved = jax.jit(jax.vmap(lambda dt: target_step(t, dt).position - t.position))(leads)
+    chex.assert_shape(arc, (3, 3))
+    np.testing.assert_allclose(np.asarray(arc), np.asarray(moved), atol=0.05)
+    straight = jax.jit(jax.vmap(lambda dt: (lead_displacement(t, dt, 0.0), t.velocity * dt)))(leads)
+    np.testing.assert_array_equal(np.asarray(straight[0]), np.asarray(straight[1]))
+    with pytest.raises(ValueError, match="assist_turn_lead"):
+        AircraftEnvParams(assist_turn_lead=-1.0).validate()
+
+
+def test_reset_close_fraction_draws_that_share_of_close_engagements():
+    env = AircraftEnv()
+    keys = jax.random.split(jax.random.key(0), 1024)
+
+    reset = jax.jit(jax.vmap(env.reset, in_axes=(0, None)))
+
+    def distances(p):
+        st = reset(keys, jax.tree.map(jnp.float32, p))[1]
+        return np.hypot(np.asarray(st.target.x), np.asarray(st.target.y))
+
+    d0 = distances(P)
+    d_zero = distances(P.replace(reset_close_fraction=0.0, reset_close_distance=(3e3, 4e3)))
+    np.testing.assert_array_equal(d_zero, d0)  # at 0 the default draws, bit for bit
+    d1 = distances(P.replace(reset_close_fraction=1.0))
+    assert d1.min() >= P.reset_close_distance[0] - 1.0 and d1.max() <= P.reset_close_distance[1] + 1.0
+    d_half = distances(P.replace(reset_close_fraction=0.5))
+    close = d_half <= P.reset_close_distance[1]
+    expected = 0.5 + 0.5 * (P.reset_close_distance[1] - P.reset_distance[0]) / (
+        P.reset_distance[1] - P.reset_distance[0])
+    assert abs(close.mean() - expected) < 0.05, (close.mean(), expected)
+    with pytest.raises(ValueError, match="reset_close_fraction"):
+        P.replace(reset_close_fraction=1.5).validate()
+
+
 def test_mpc_reference_captures_close_scenarios_and_uses_cost_to_go():
     from jaxrl_ag.algos.baselines import aircraft_cost_to_go, aircraft_mpc, aircraft_pursuit_plan
 

@@ -81,12 +81,22 @@ class AircraftEnvParams(AircraftParams):
     # policy learns a correction to the hand-written pilot (residual policy learning, Silver et al.
     # 2018, "Residual Policy Learning"; Johannink et al. 2019), at 0 (default) it flies alone.
     pursuit_assist: float = 0.0
+    # The assisting pilot's options (`lead_pursuit`'s afterburner_distance, m, afterburner_max_error,
+    # deg, and turn_lead): at these defaults it is the reference pursuit pilot [design].
+    assist_afterburner_distance: float = 0.0
+    assist_afterburner_max_error: float = 180.0
+    assist_turn_lead: float = 0.0
     # Reset distribution (uniform ranges): the training scenarios. Its ranges contain the conditions
     # of every named benchmark scenario (scenarios.py), which are for evaluation only [design].
     reset_z: tuple = (2_000.0, 12_000.0)  # m, aircraft altitude
     reset_v: tuple = (200.0, 350.0)  # m/s, aircraft speed
     reset_distance: tuple = (2_000.0, 45_000.0)  # m, horizontal distance to the target
     reset_dz: tuple = (-7_000.0, 7_000.0)  # m, target altitude minus aircraft altitude
+    # A fraction of the episodes draws the horizontal distance from reset_close_distance instead:
+    # the thesis's "fine-tuning" scenario family (abstract) beside the "larger distance" one, so
+    # that close engagements, whose costs are small, are not a rare corner of training [design].
+    reset_close_fraction: float = 0.0
+    reset_close_distance: tuple = (2_000.0, 12_000.0)  # m
     target_z: tuple = (500.0, 14_000.0)  # m, the target's altitude is clipped to this range
     target_v: tuple = (150.0, 250.0)  # m/s
     target_turn_max: float = 3.0  # deg/s; half the episodes turn at U(-max, max), half fly straight
@@ -101,13 +111,18 @@ class AircraftEnvParams(AircraftParams):
                 raise ValueError(f"aircraft parameter {name} must be > 0, got "
                                  f"{getattr(self, name)}")
         for name in ("w_distance", "w_input", "w_fuel", "w_level", "z_floor", "target_turn_max",
-                     "target_climb_max", "pursuit_assist"):
+                     "target_climb_max", "pursuit_assist", "assist_afterburner_distance",
+                     "assist_afterburner_max_error", "assist_turn_lead"):
             if not float(getattr(self, name)) >= 0:
                 raise ValueError(f"aircraft parameter {name} must be >= 0, got "
                                  f"{getattr(self, name)}")
         if int(self.max_steps) < 1:
             raise ValueError(f"aircraft parameter max_steps must be >= 1, got {self.max_steps}")
-        for name in ("reset_z", "reset_v", "reset_distance", "reset_dz", "target_z", "target_v"):
+        if not 0.0 <= float(self.reset_close_fraction) <= 1.0:
+            raise ValueError("aircraft parameter reset_close_fraction must be in [0, 1], got "
+                             f"{self.reset_close_fraction}")
+        for name in ("reset_z", "reset_v", "reset_distance", "reset_close_distance", "reset_dz",
+                     "target_z", "target_v"):
             lo, hi = (float(x) for x in getattr(self, name))
             if not lo <= hi:
                 raise ValueError(f"aircraft parameter {name} must be (low, high) with low <= high, "
@@ -115,8 +130,10 @@ class AircraftEnvParams(AircraftParams):
         if not (float(self.z_floor) < float(self.reset_z[0])
                 and float(self.reset_z[1]) <= float(self.z_max)):
             raise ValueError("reset_z must lie above z_floor and below z_max")
-        if not float(self.reset_distance[0]) > float(self.capture_radius):
-            raise ValueError("reset_distance must start beyond capture_radius")
+        if not min(float(self.reset_distance[0]),
+                   float(self.reset_close_distance[0])) > float(self.capture_radius):
+            raise ValueError("reset_distance and reset_close_distance must start beyond "
+                             "capture_radius")
 
 
 @struct.dataclass
@@ -237,7 +254,7 @@ class AircraftEnv(Env[AircraftEnvState, AircraftEnvParams]):
                   params: AircraftEnvParams) -> tuple[jax.Array, AircraftEnvState]:
         p = _no_fold(params)
         # the library's cheaper draws (jaxrl_ag.core.rng); word i depends on i only
-        u = rng.uniform(key, 12)
+        u = rng.uniform(key, 14)
 
         def lerp(i, bounds):
             return bounds[0] + (bounds[1] - bounds[0]) * u[i]
@@ -245,7 +262,9 @@ class AircraftEnv(Env[AircraftEnvState, AircraftEnvParams]):
         z = lerp(0, p.reset_z)
         aircraft = AircraftState(jnp.zeros(()), jnp.zeros(()), z, lerp(1, p.reset_v), 360.0 * u[2],
                                  jnp.zeros(()), jnp.zeros(()), jnp.zeros(()))
-        dist, bearing = lerp(3, p.reset_distance), 2 * jnp.pi * u[4]
+        close = u[12] < p.reset_close_fraction
+        dist = jnp.where(close, lerp(13, p.reset_close_distance), lerp(3, p.reset_distance))
+        bearing = 2 * jnp.pi * u[4]
         tz = jnp.clip(z + lerp(5, p.reset_dz), p.target_z[0], p.target_z[1])
         turning = u[9] < 0.5
         turn = jnp.where(turning, p.target_turn_max * (2 * u[8] - 1), 0.0)
@@ -259,7 +278,9 @@ class AircraftEnv(Env[AircraftEnvState, AircraftEnvParams]):
                  params: AircraftEnvParams) -> Timestep:
         p = _no_fold(params)
         action = jnp.where(p.pursuit_assist > 0,  # at 0, the action as given (not clipped)
-                           jnp.clip(action + p.pursuit_assist * lead_pursuit(p, state), -1.0, 1.0),
+                           jnp.clip(action + p.pursuit_assist * lead_pursuit(
+                               p, state, p.assist_afterburner_distance,
+                               p.assist_afterburner_max_error, p.assist_turn_lead), -1.0, 1.0),
                            action)
         a0, t0 = state.aircraft, state.target
         a1, fuel_step = dyn.step_with_burn(a0, dyn.controls_from_action(action, p), p,
