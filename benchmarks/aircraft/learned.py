@@ -12,7 +12,8 @@ summed nominal cost among the seeds with the most captures) as `aircraft_<algo>_
 `aircraft/capacity.py --learned STEM` read it.
 
     python benchmarks/aircraft/learned.py --smoke                               # CPU, seconds
-    python benchmarks/aircraft/learned.py --seeds 1                             # CPU, about 8 minutes
+    python benchmarks/aircraft/learned.py --seeds 1                             # CPU, 2.5-6 minutes
+    python benchmarks/aircraft/learned.py --seeds 1 --set gamma=0.995           # a config field overridden
     python benchmarks/aircraft/learned.py --seeds 5 --vmap-seeds --num-envs 256 --total-steps 5120000 \
         --time-limit-s 480                                                       # GPU
 """
@@ -81,19 +82,34 @@ def main() -> None:
     ap.add_argument("--smoke", action="store_true")
     ap.add_argument("--vmap-seeds", action="store_true",
                     help="train the seeds in one vmap (default: one after another; see train_chunks.train_seeds)")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=JSON",
+                    help="override a Config field, e.g. --set gamma=0.995 --set 'env_params={\"pursuit_assist\": 1}' "
+                         "(env_params entries are merged into the preset's)")
     ap.add_argument("--out", default=RESULTS)
     ap.add_argument("--tag", default=None)
     args = ap.parse_args()
     over = {k: v for k, v in {"num_envs": args.num_envs, "total_steps": args.total_steps,
                                "updates_per_iter": args.updates_per_iter, "buffer_size": args.buffer_size}.items()
             if v is not None}
+    for item in args.set:
+        key, sep, value = item.partition("=")
+        if not sep:
+            ap.error(f"--set {item!r}: expected KEY=JSON")
+        try:
+            over[key] = json.loads(value)
+        except json.JSONDecodeError as e:
+            ap.error(f"--set {item!r}: {e}")
+        if isinstance(over[key], list):
+            over[key] = tuple(over[key])
     if args.algo == "ppo":
         if {"updates_per_iter", "buffer_size"} & set(over):
             ap.error("--updates-per-iter and --buffer-size are TD3/DDPG settings")
         if args.smoke:
             over = {"num_envs": 4, "num_steps": 16, "total_steps": 320, "num_logs": 5, "num_minibatches": 2,
                     "update_epochs": 1}
-        cfg = ppo.Config(env="aircraft", **{**ppo.Config.PRESETS["aircraft"], **over})
+        preset = ppo.Config.PRESETS["aircraft"]
+        over["env_params"] = {**preset.get("env_params", {}), **over.get("env_params", {})}
+        cfg = ppo.Config(env="aircraft", **{**preset, **over})
     else:
         if args.smoke:
             over = {"num_envs": 4, "total_steps": 2_000, "learning_starts": 200, "buffer_size": 2_000,
