@@ -105,14 +105,14 @@ def main() -> None:
         if {"updates_per_iter", "buffer_size"} & set(over):
             ap.error("--updates-per-iter and --buffer-size are TD3/DDPG settings")
         if args.smoke:
-            over = {"num_envs": 4, "num_steps": 16, "total_steps": 320, "num_logs": 5, "num_minibatches": 2,
+            over = {**over, "num_envs": 4, "num_steps": 16, "total_steps": 320, "num_logs": 5, "num_minibatches": 2,
                     "update_epochs": 1}
         preset = ppo.Config.PRESETS["aircraft"]
         over["env_params"] = {**preset.get("env_params", {}), **over.get("env_params", {})}
         cfg = ppo.Config(env="aircraft", **{**preset, **over})
     else:
         if args.smoke:
-            over = {"num_envs": 4, "total_steps": 2_000, "learning_starts": 200, "buffer_size": 2_000,
+            over = {**over, "num_envs": 4, "total_steps": 2_000, "learning_starts": 200, "buffer_size": 2_000,
                     "batch_size": 32, "updates_per_iter": 2, "num_logs": 5}
         cls = ddpg.TD3Config if args.algo == "td3" else ddpg.DDPGConfig
         cfg = cls(env="aircraft", **{**ddpg.TD3Config.PRESETS["aircraft"], **over})
