@@ -8,11 +8,36 @@ where they need it (held-out weather years, named scenarios).
 
 from __future__ import annotations
 
+import argparse
+import json
 import time
 from typing import Any
 
 import jax
 import numpy as np
+
+
+def add_set_argument(ap: argparse.ArgumentParser) -> None:
+    """`--set KEY=JSON` (repeatable): a Config field overridden, e.g. `--set gamma=0.995`."""
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=JSON",
+                    help="override a Config field, e.g. --set gamma=0.995 --set 'env_params={\"pursuit_assist\": 1}' "
+                         "(env_params entries are merged into the preset's)")
+
+
+def parse_set(ap: argparse.ArgumentParser, items: list[str]) -> dict[str, Any]:
+    """The `--set` items as {field: value} (JSON lists as tuples); a malformed item is a usage error."""
+    over: dict[str, Any] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep:
+            ap.error(f"--set {item!r}: expected KEY=JSON")
+        try:
+            over[key] = json.loads(value)
+        except json.JSONDecodeError as e:
+            ap.error(f"--set {item!r}: {e}")
+        if isinstance(over[key], list):
+            over[key] = tuple(over[key])
+    return over
 
 
 def train_seeds(algo: str, cfg: Any, seeds: int, seed: int = 0, time_limit_s: float = 0.0,

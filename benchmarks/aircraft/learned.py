@@ -23,6 +23,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shlex
 import sys
 
 import jax
@@ -31,6 +32,7 @@ import numpy as np
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", ".."))
 
 from benchmarks import RESULTS  # noqa: E402
+from benchmarks.train_chunks import add_set_argument, parse_set  # noqa: E402
 
 PURSUIT_SUM, MPC_SUM = 754.5, 786.5  # the reference rows' summed nominal cost (aircraft_mpc_cpu-2core.md)
 
@@ -82,25 +84,14 @@ def main() -> None:
     ap.add_argument("--smoke", action="store_true")
     ap.add_argument("--vmap-seeds", action="store_true",
                     help="train the seeds in one vmap (default: one after another; see train_chunks.train_seeds)")
-    ap.add_argument("--set", action="append", default=[], metavar="KEY=JSON",
-                    help="override a Config field, e.g. --set gamma=0.995 --set 'env_params={\"pursuit_assist\": 1}' "
-                         "(env_params entries are merged into the preset's)")
+    add_set_argument(ap)
     ap.add_argument("--out", default=RESULTS)
     ap.add_argument("--tag", default=None)
     args = ap.parse_args()
     over = {k: v for k, v in {"num_envs": args.num_envs, "total_steps": args.total_steps,
                                "updates_per_iter": args.updates_per_iter, "buffer_size": args.buffer_size}.items()
             if v is not None}
-    for item in args.set:
-        key, sep, value = item.partition("=")
-        if not sep:
-            ap.error(f"--set {item!r}: expected KEY=JSON")
-        try:
-            over[key] = json.loads(value)
-        except json.JSONDecodeError as e:
-            ap.error(f"--set {item!r}: {e}")
-        if isinstance(over[key], list):
-            over[key] = tuple(over[key])
+    over.update(parse_set(ap, args.set))
     if args.algo == "ppo":
         if {"updates_per_iter", "buffer_size"} & set(over):
             ap.error("--updates-per-iter and --buffer-size are TD3/DDPG settings")
@@ -141,7 +132,7 @@ def main() -> None:
                "steps": int(b["steps"][0, j])} for j, n in enumerate(names)}
     save_policy(stem, args.algo, cfg, jax.tree.map(lambda x: x[best], t["state"].params),
                 {"best_seed": best, "nominal": row, "captures": f"{int(b['captured'].sum())}/{b['captured'].size}",
-                 "command": " ".join(sys.argv), "seed": args.seed})
+                 "command": shlex.join(sys.argv), "seed": args.seed})
     lines = [f"# Aircraft learned pilot ({args.algo}, {device}, jax {jax.__version__})", "",
              f"{args.seeds} seeds x {t['env_steps']} env steps, trained in {t['train_s']:.1f} s (+{t['compile_s']:.1f}"
              f" s compile). Goal: summed nominal cost below pursuit ({PURSUIT_SUM}) and MPC ({MPC_SUM}), 80/80 "
@@ -154,7 +145,7 @@ def main() -> None:
                      f"{int(o['captured'].sum())}/{o['captured'].size} | " + " | ".join(cells) + " |")
     lines += ["", "* = not captured. Best seed's policy: "
               f"`{os.path.basename(stem)}.msgpack`. Regenerate: `python benchmarks/aircraft/learned.py "
-              f"{' '.join(sys.argv[1:])}`."]
+              f"{shlex.join(sys.argv[1:])}`."]
     with open(os.path.join(args.out, f"aircraft_learned_{tag}.md"), "w") as f:
         f.write("\n".join(lines) + "\n")
     with open(os.path.join(args.out, f"aircraft_learned_{tag}.json"), "w") as f:

@@ -23,6 +23,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shlex
 import sys
 import time
 
@@ -33,6 +34,7 @@ import numpy as np
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", ".."))
 
 from benchmarks import RESULTS  # noqa: E402
+from benchmarks.train_chunks import add_set_argument, parse_set  # noqa: E402
 
 TARGET_PROFIT_X = 1.2  # the learned net profit's goal, x the recipe's on the same years
 TARGET_CUM_FW = 44.46  # kg m^-2, the source's DDPG (Table III)
@@ -133,8 +135,9 @@ def train_setting(args, humidity_cost: float, unroll: bool) -> dict:
                                "updates_per_iter": args.updates_per_iter, "buffer_size": args.buffer_size,
                                "learning_starts": args.learning_starts, "batch_size": args.batch_size}.items()
             if v is not None}
+    over.update(args.overrides)
     if args.smoke:
-        over = {"num_envs": 4, "total_steps": 2_000, "learning_starts": 200, "buffer_size": 2_000,
+        over = {**over, "num_envs": 4, "total_steps": 2_000, "learning_starts": 200, "buffer_size": 2_000,
                 "batch_size": 32, "updates_per_iter": 2, "num_logs": 5, "eval_episodes": 2,
                 "env_params": {"domain_randomization": True, "offset_actions": True, "reward_crop_value": 1.0,
                                "reward_scale": 100.0,
@@ -188,9 +191,11 @@ def main() -> None:
     ap.add_argument("--humidity-cost", type=float, nargs="+", default=[0.0])
     ap.add_argument("--unroll", choices=["auto", "0", "1"], default="auto")
     ap.add_argument("--smoke", action="store_true", help="72-h seasons, tiny sizes: seconds on a CPU")
+    add_set_argument(ap)
     ap.add_argument("--out", default=RESULTS)
     ap.add_argument("--tag", default=None)
     args = ap.parse_args()
+    args.overrides = parse_set(ap, args.set)
     if not 1 <= args.eval_years <= len(EVAL_WEATHER_YEARS):
         ap.error(f"--eval-years must be in 1..{len(EVAL_WEATHER_YEARS)}")
     if args.smoke:
@@ -212,7 +217,7 @@ def main() -> None:
         save_policy(stem, args.algo, cfg, best_params, {"humidity_cost": hc, "eval_years": list(args.years),
                                              "best_seed": r["best_seed"], "row": r["rows"][2],
                                              "recipe_row": r["rows"][0], "seed": args.seed,
-                                             "command": " ".join(sys.argv)})
+                                             "command": shlex.join(sys.argv)})
         settings.append(r)
         lines += [f"## Humidity term {hc:g} EUR m^-2 per hour above 95 % RH", "",
                   f"{args.seeds} seeds x {r['env_steps']} env steps, trained in {r['train_s']:.1f} s "
@@ -228,7 +233,7 @@ def main() -> None:
                          f"{row['water_m3']:.3f} | {row['humid_h']:.0f} |")
         lines += ["", f"Best seed ({r['best_seed']}) policy: `{os.path.basename(stem)}.msgpack`.", ""]
     lines += ["+- is the standard deviation over seasons (years, and seeds in the all-seeds row). "
-              f"Regenerate: `python benchmarks/greenhouse/learned.py {' '.join(sys.argv[1:])}`."]
+              f"Regenerate: `python benchmarks/greenhouse/learned.py {shlex.join(sys.argv[1:])}`."]
     stem = os.path.join(args.out, f"greenhouse_learned_{tag}")
     with open(stem + ".md", "w") as f:
         f.write("\n".join(lines) + "\n")
