@@ -26,7 +26,7 @@ def _free_port() -> int:
 
 def _launch(num_processes: int, local_devices: int) -> list[subprocess.Popen]:
     env = {**os.environ, "JAX_PLATFORMS": "cpu",
-           "XLA_FLAGS": f"--xla_force_host_platform_device_count={local_devices}"}
+           "XLA_FLAGS": f"{os.environ.get('XLA_FLAGS', '')} --xla_force_host_platform_device_count={local_devices}"}
     coordinator = f"localhost:{_free_port()}"
     return [subprocess.Popen([sys.executable, SCRIPT, "--coordinator", coordinator, "--num-processes",
                               str(num_processes), "--process-id", str(i), "--tiny"],
