@@ -279,6 +279,7 @@ def _select(mask: jax.Array, a: Any, b: Any) -> Any:
     return jax.tree.map(lambda x, y: jnp.where(mask.reshape(mask.shape + (1,) * (x.ndim - 1)), x, y), a, b)
 
 
+@pytest.mark.optimized
 def test_vector_replays_the_jax_env_exactly():
     """NEXT_STEP vector obs are exactly those of env.reset/env.step on the batch, with the documented keys.
 

@@ -34,7 +34,7 @@ def _rollouts(name, batch, max_resets, steps, **overrides):
 
 
 @pytest.mark.parametrize("name, batch, max_resets, steps, overrides", [
-    ("cartpole", 32, 2, 200, {}),
+    pytest.param("cartpole", 32, 2, 200, {}, marks=pytest.mark.optimized),
     pytest.param("croprow-gt", 8, 1, 60, {"planar": True}, marks=pytest.mark.slow),  # MJX: a minute to compile
 ])
 def test_equals_per_env_autoreset_on_both_paths(name, batch, max_resets, steps, overrides):

@@ -173,6 +173,7 @@ def test_lidar_matches_mujoco_mj_ray_1000_poses(scan_fn):
     assert n_hits > 100_000 and n_ground > 1000  # the test exercised stalks and tilted beams hitting soil
 
 
+@pytest.mark.optimized
 def test_windowed_kernels_exact_at_large_tilt(scan_fn):
     """Tilted by up to tilt_max on both axes (0.35 rad from the vertical), the beam plane crosses a stalk several
     beams off the stalk's projected bearing. The windowed kernels centre each stalk's beams on the crossing point
@@ -215,6 +216,7 @@ def test_windowed_kernels_exact_at_large_tilt(scan_fn):
     assert shift_beams > 4  # beyond the far tier's slack around a projected bearing (6.5 - 4.1 beams at 1 m)
 
 
+@pytest.mark.optimized
 def test_atomic_lidar_kernel_matches_mj_ray_and_dense():
     """The Pallas mode "atomic" (the tiered tests in Pallas kernels, lidar_blocks.py; interpret mode off the
     GPU) against MuJoCo's mj_ray on the exported scene: identical hit/miss and ranges within 1e-4 m on 2 fields

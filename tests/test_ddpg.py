@@ -53,6 +53,7 @@ def test_learns_cartpole_continuous(cls):
     assert float(result.eval.returns.mean()) > 150.0, result.eval.returns.mean(1)
 
 
+@pytest.mark.optimized
 def test_resume_from_checkpoint_is_bit_identical(tmp_path):
     """TD3 with OU noise and observation normalisation, so every piece of the state is carried."""
     cfg = ddpg.TD3Config(**_TINY, exploration="ou", obs_norm=True)
@@ -264,7 +265,10 @@ def rollout():
 
         return jax.lax.scan(body, loop.init(key), jnp.arange(_ROLL_ITERS, dtype=jnp.int32))
 
-    state, trace = jax.device_get(_call(run, jax.random.key(1)))
+    # s' stored in the buffer and the observation carried to the next step are one value computed in two
+    # places of this program; XLA's fusion emitters (its default, which the suite turns off outside
+    # `optimized` tests: tests/conftest.py) give both the same bits, as the test below asserts.
+    state, trace = jax.device_get(_call(run, jax.random.key(1), options={"xla_cpu_use_fusion_emitters": True}))
     return cfg, state, trace
 
 

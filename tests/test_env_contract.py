@@ -175,6 +175,7 @@ def test_spaces_and_shapes(name):
         env.step(jax.random.key(2), state, jnp.zeros((3, 5)), params)
 
 
+@pytest.mark.optimized
 def test_autoreset_keeps_final_obs_and_episode_stats():
     env, params = jaxrl_ag.make("cartpole", max_steps=20)
     env = EpisodeStats(AutoReset(env))
@@ -237,6 +238,7 @@ class _SelectObsAutoReset(jaxrl_ag.core.Wrapper):
         return ts.replace(obs=pick(obs_r, ts.obs), state=pick(state_r, ts.state), info={**ts.info, "final_obs": ts.obs})
 
 
+@pytest.mark.optimized
 @pytest.mark.parametrize("name", OBSERVED)
 def test_observe_is_the_obs_and_autoreset_reads_it_back_unchanged(name):
     """`Env.observe(state)` returns what reset/step return with that state, and `AutoReset`, which then reads

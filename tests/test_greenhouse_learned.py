@@ -101,6 +101,7 @@ def test_policy_file_round_trip_acts_identically(tmp_path):
     assert os.path.getsize(stem + ".msgpack") < 100_000 and json.load(open(stem + ".json"))["algo"] == "td3"
 
 
+@pytest.mark.optimized
 def test_offset_action_zero_is_the_recipe_and_offsets_move_the_setpoints():
     recipe_env, offset_env = ge.Greenhouse(), ge.Greenhouse(offset_actions=True)
     params = recipe_env.default_params.replace(weather_year=EVAL_WEATHER_YEARS[0])
