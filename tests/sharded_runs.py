@@ -51,8 +51,12 @@ def check(name: str) -> dict:
         tiny["batch_size"] = max(8, tiny["batch_size"])
     base = spec.config(env=_env_for(spec), **tiny)
     split = dataclasses.replace(base, devices=8)
-    key = jax.random.key(0)
-    one = jax.jit(spec.make_train(base))(key)
+    # The one-device reference is seed 0 of the 8 one-device seeds below (one program for both).
+    keys = jax.random.split(jax.random.key(0), 8)
+    key = keys[0]
+    train = jax.jit(jax.vmap(spec.make_train(base)))
+    a = train(keys)
+    one = jax.tree.map(lambda x: x[0], a)
     many = jax.jit(spec.make_train(split))(key)
     out = {"param_max_diff": _max_diff(one.state.params, many.state.params),
            "eval_equal": bool(np.array_equal(np.asarray(one.eval.returns), np.asarray(many.eval.returns))),
@@ -80,9 +84,6 @@ def check(name: str) -> dict:
         jax.tree.leaves(first.env_state)[0].sharding)
 
     # Seeds split across devices: no cross-device sums, so bit for bit the one-device result.
-    keys = jax.random.split(key, 8)
-    train = jax.jit(jax.vmap(spec.make_train(base)))
-    a = train(keys)
     b = train(jax.device_put(keys, sharding.seeds_sharding(8)))
     out["seeds_split_param_max_diff"] = _max_diff(a.state.params, b.state.params)
     out["seeds_split_eval_equal"] = bool(np.array_equal(np.asarray(a.eval.returns), np.asarray(b.eval.returns)))

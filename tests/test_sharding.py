@@ -39,12 +39,16 @@ FAST = [name for name in ("ppo",) if name in ALGOS]
 CASES = [pytest.param(a, marks=[] if a in FAST else [pytest.mark.slow]) for a in ALGOS]
 
 
-def _sharded_runs(algos: list[str]) -> dict:
+def _sharded_runs(algos: list[str], xla_defaults: bool = False) -> dict:
     # The 8 devices are threads of one process; on a loaded 2-core machine one of them can reach an
     # all-reduce more than XLA's default 40 s after the others, which aborts the process.
     flags = ("--xla_force_host_platform_device_count=8 --xla_cpu_collective_call_terminate_timeout_seconds=900 "
              "--xla_cpu_collective_timeout_seconds=900")
     env = {**os.environ, "XLA_FLAGS": (os.environ.get("XLA_FLAGS", "") + " " + flags).strip()}
+    if xla_defaults:  # as users compile (tests/conftest.py's fast-compile settings off)
+        env["XLA_FLAGS"] = " ".join(f for f in env["XLA_FLAGS"].split()
+                                    if not f.startswith("--xla_cpu_use_fusion_emitters"))
+        env["JAX_DISABLE_MOST_OPTIMIZATIONS"] = "0"
     if jax.config.jax_compilation_cache_dir:  # the suite's persistent cache (tests/conftest.py)
         env["JAX_COMPILATION_CACHE_DIR"] = jax.config.jax_compilation_cache_dir
         env["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0.5"
@@ -61,7 +65,9 @@ def fast_results():
 
 @pytest.fixture(scope="module")
 def slow_results():
-    return _sharded_runs([a for a in ALGOS if a not in FAST])
+    # XLA's defaults: TD3's seeds split drift past 1e-5 from the one-device seeds under the suite's
+    # fast-compile settings (3.1e-6 with the defaults).
+    return _sharded_runs([a for a in ALGOS if a not in FAST], xla_defaults=True)
 
 
 @pytest.fixture
