@@ -20,7 +20,7 @@ import numpy as np
 def add_set_argument(ap: argparse.ArgumentParser) -> None:
     """`--set KEY=JSON` (repeatable): a Config field overridden, e.g. `--set gamma=0.995`."""
     ap.add_argument("--set", action="append", default=[], metavar="KEY=JSON",
-                    help="override a Config field, e.g. --set gamma=0.995 --set 'env_params={\"pursuit_assist\": 1}' "
+                    help="override a Config field, e.g. --set gamma=0.995 --set 'actor_hidden=[256, 256]' "
                          "(env_params entries are merged into the preset's)")
 
 

@@ -83,7 +83,8 @@ def check(name: str) -> dict:
     out["restored_sharding_kept"] = str(jax.tree.leaves(restored.env_state)[0].sharding) == str(
         jax.tree.leaves(first.env_state)[0].sharding)
 
-    # Seeds split across devices: no cross-device sums, so bit for bit the one-device result.
+    # Seeds split across devices: no cross-device sums, so the one-device result up to how XLA compiles
+    # the two programs (TD3: 3.1e-6).
     b = train(jax.device_put(keys, sharding.seeds_sharding(8)))
     out["seeds_split_param_max_diff"] = _max_diff(a.state.params, b.state.params)
     out["seeds_split_eval_equal"] = bool(np.array_equal(np.asarray(a.eval.returns), np.asarray(b.eval.returns)))

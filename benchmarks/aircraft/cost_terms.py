@@ -37,13 +37,19 @@ FUEL_AWARE = (10_000.0, 45.0)
 MISSED = ("large_distance_behind", "altitude_dive", "turning_target", "turning_climbing_target")
 
 
-def fly(env, p, name: str, pilot: str, mppi, max_steps: int) -> dict[str, float]:
-    """One episode, tick by tick (jitted step and pilot), with the cost terms summed."""
+def jitted_pilots(env, p, mppi) -> tuple[dict, object, object]:
+    """The two pursuit pilots, the MPC's act and the env's step, jitted once for every episode."""
     pilots = {"pursuit": jax.jit(lambda s: lead_pursuit(p, s)),
               "fuel-aware pursuit": jax.jit(lambda s: lead_pursuit(p, s, *FUEL_AWARE))}
-    act, step = jax.jit(mppi.act), jax.jit(env.step)
+    return pilots, jax.jit(mppi.act), jax.jit(env.step)
+
+
+def fly(env, p, name: str, pilot: str, mppi, max_steps: int, jitted) -> dict[str, float]:
+    """One episode, tick by tick (`jitted`: `jitted_pilots`' step and pilots), with the cost terms
+    summed."""
+    pilots, act, step = jitted
     s = sc.scenario_state(name, p)
-    plan = aircraft_pursuit_plan(env, p, s, mppi.horizon)
+    plan = aircraft_pursuit_plan(env, p, s, mppi.horizon) if pilot == "mpc" else None
     out = {k: 0.0 for k in TERMS} | {"afterburner": 0, "min_pitch": 0.0, "ticks": 0}
     for t in range(max_steps):
         k = jax.random.fold_in(jax.random.key(0), t)
@@ -94,9 +100,10 @@ def main(argv=None) -> int:
              *sweep_rows(env, p), "",
              "| scenario | pilot | ticks | captured | cost | distance | input | fuel | level | afterburner ticks "
              "| lowest pitch |", "|---|---|---:|:---:|---:|---:|---:|---:|---:|---:|---:|"]
+    jitted = jitted_pilots(env, p, mppi)
     for name in args.scenarios:
         for pilot in ("pursuit", "fuel-aware pursuit", "mpc"):
-            r = fly(env, p, name, pilot, mppi, int(p.max_steps))
+            r = fly(env, p, name, pilot, mppi, int(p.max_steps), jitted)
             lines.append(f"| {name} | {pilot} | {r['ticks']} | {'yes' if r['captured'] else 'NO'} | "
                          f"{r['total']:.1f} | " + " | ".join(f"{r[t]:.1f}" for t in TERMS)
                          + f" | {r['afterburner']} | {r['min_pitch']:.0f} |")

@@ -92,21 +92,21 @@ def main() -> None:
                                "updates_per_iter": args.updates_per_iter, "buffer_size": args.buffer_size}.items()
             if v is not None}
     over.update(parse_set(ap, args.set))
+    preset = (ppo.Config if args.algo == "ppo" else ddpg.TD3Config).PRESETS["aircraft"]
+    over["env_params"] = {**preset.get("env_params", {}), **over.get("env_params", {})}
     if args.algo == "ppo":
         if {"updates_per_iter", "buffer_size"} & set(over):
             ap.error("--updates-per-iter and --buffer-size are TD3/DDPG settings")
         if args.smoke:
             over = {**over, "num_envs": 4, "num_steps": 16, "total_steps": 320, "num_logs": 5, "num_minibatches": 2,
                     "update_epochs": 1}
-        preset = ppo.Config.PRESETS["aircraft"]
-        over["env_params"] = {**preset.get("env_params", {}), **over.get("env_params", {})}
         cfg = ppo.Config(env="aircraft", **{**preset, **over})
     else:
         if args.smoke:
             over = {**over, "num_envs": 4, "total_steps": 2_000, "learning_starts": 200, "buffer_size": 2_000,
                     "batch_size": 32, "updates_per_iter": 2, "num_logs": 5}
         cls = ddpg.TD3Config if args.algo == "td3" else ddpg.DDPGConfig
-        cfg = cls(env="aircraft", **{**ddpg.TD3Config.PRESETS["aircraft"], **over})
+        cfg = cls(env="aircraft", **{**preset, **over})
     device = jax.devices()[0].device_kind
     tag = args.tag or ("cpu-2core" if device == "cpu" and (os.cpu_count() or 0) <= 2 else device.replace(" ", "_"))
     tag += "_smoke" if args.smoke else ""
