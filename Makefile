@@ -4,6 +4,9 @@ PYTHON ?= python3
 VENV   ?= .venv
 PY     := $(VENV)/bin/python
 PIP    := $(PY) -m pip --disable-pip-version-check -q
+# --no-compile: no .pyc for every file of every package at install time (more than half of a fresh
+# install's 80 s on 2 cores); Python writes them on first import, for the modules it imports.
+INSTALL := $(PIP) install --no-compile
 # Workers for the test suite (pytest-xdist); CI machines have 2 cores.
 JOBS   ?= 2
 
@@ -12,19 +15,19 @@ JOBS   ?= 2
 $(VENV)/bin/python:
 	@$(PYTHON) -c 'import sys; assert sys.version_info >= (3, 11), "jaxrl_ag needs Python >= 3.11, found " + sys.version.split()[0]'
 	$(PYTHON) -m venv $(VENV)
-	$(PIP) install --upgrade pip
+	$(INSTALL) --upgrade pip
 
 # One stamp per extra set, rebuilt when pyproject.toml changes.
 $(VENV)/.stamp-demo: pyproject.toml | $(VENV)/bin/python
-	$(PIP) install -e '.[viz,ckpt]'
+	$(INSTALL) -e '.[viz,ckpt]'
 	@touch $@
 
 $(VENV)/.stamp-dev: pyproject.toml | $(VENV)/bin/python
-	$(PIP) install -e '.[dev]'
+	$(INSTALL) -e '.[dev]'
 	@touch $@ $(VENV)/.stamp-demo
 
 $(VENV)/.stamp-peers: pyproject.toml | $(VENV)/.stamp-dev
-	$(PIP) install -e '.[dev,peers]'
+	$(INSTALL) -e '.[dev,peers]'
 	@touch $@
 
 venv: $(VENV)/.stamp-dev
@@ -48,7 +51,7 @@ bench: $(VENV)/.stamp-dev
 	$(PY) benchmarks/throughput.py
 
 $(VENV)/.stamp-docs: pyproject.toml | $(VENV)/bin/python
-	$(PIP) install -e '.[docs]'
+	$(INSTALL) -e '.[docs]'
 	@touch $@
 
 # The documentation site, into site/ (any warning fails the build).
