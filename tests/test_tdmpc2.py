@@ -414,10 +414,25 @@ def test_sampler_never_crosses_an_episode_boundary():
     ({"total_steps": 3}, "too small"),
     ({"devices": 2}, "sees 1 device"),  # more devices than this process has
     ({"lr": 0.0}, "lr must be > 0"),
+    ({"obs_proximity": -0.1}, "obs_proximity must be >= 0"),
 ])
 def test_bad_config_is_refused_before_compiling(overrides, needle):
     with pytest.raises(ValueError, match=needle):
         tdmpc2.Config(**{**TINY, "env": "cartpole-continuous", **overrides})
+
+
+def test_obs_proximity_encodes_exp_of_minus_the_scaled_observation():
+    """`obs_proximity` changes the encoder's input, nothing else: the same parameters encode obs with it
+    as they encode exp(-obs / obs_proximity) without it (a near return of 0.05 -> 0.55; 1.0 -> 6e-6)."""
+    off = M.ModelDims(obs_dim=6, action_dim=1, latent_dim=16, mlp_dim=8, enc_dim=8, num_q=2, num_bins=5)
+    on = dataclasses.replace(off, obs_proximity=1 / 12)
+    params = M.WorldModel(off).init(jax.random.key(0))
+    obs = jnp.array([[0.05, 0.2, 0.5, 1.0, 0.0, 0.33]])
+    z_on = M.WorldModel(on).encode(params, obs)
+    np.testing.assert_array_equal(z_on, M.WorldModel(off).encode(params, jnp.exp(-obs / on.obs_proximity)))
+    assert not np.allclose(z_on, M.WorldModel(off).encode(params, obs))
+    assert tdmpc2.Config(**{**TINY, "env": "cartpole-continuous", "obs_proximity": 0.1}).model_dims(4, 1) \
+        .obs_proximity == 0.1
 
 
 def test_splitting_a_seed_across_devices_is_refused_with_the_alternative(monkeypatch):

@@ -101,6 +101,9 @@ class Config(C.VectorStepSchedule):
     # "mlp", or "conv1d" for long range scans (ours: official has MLP and image conv)
     encoder: str = "mlp"
     num_channels: int = 32
+    # > 0: the encoder sees exp(-obs / obs_proximity) (ours, for range scans: near returns large;
+    # the crop row's 0.5 m is 0.083 of its 6 m range); 0: the observation itself (official)
+    obs_proximity: float = 0.0
     episodic: bool = False  # a termination head, used in planning (official default false)
     # --- planning
     mpc: bool = True  # False: act with the policy prior alone
@@ -176,7 +179,7 @@ class Config(C.VectorStepSchedule):
                    "num_samples", "num_elites", "min_std", "max_std", "temperature", "num_logs",
                    "eval_episodes", "num_channels", "discount_denom", "utd_ratio")
         for k in ("consistency_coef", "reward_coef", "value_coef", "termination_coef",
-                  "entropy_coef", "prior_coef", "dropout", "num_pi_trajs"):
+                  "entropy_coef", "prior_coef", "dropout", "num_pi_trajs", "obs_proximity"):
             C.require(getattr(self, k) >= 0, f"{name}.{k} must be >= 0, got {getattr(self, k)!r}")
         C.require(0 < self.tau <= 1, f"{name}.tau must be in (0, 1], got {self.tau}")
         C.require(0 < self.rho <= 1, f"{name}.rho must be in (0, 1], got {self.rho}")
@@ -335,7 +338,7 @@ class Config(C.VectorStepSchedule):
         return ModelDims(obs_dim, action_dim, self.latent_dim, self.mlp_dim, self.enc_dim,
                          self.num_enc_layers, self.num_q, self.num_bins, self.vmin, self.vmax,
                          self.simnorm_dim, self.dropout, self.log_std_min, self.log_std_max,
-                         self.encoder, self.num_channels, self.episodic)
+                         self.encoder, self.num_channels, self.episodic, self.obs_proximity)
 
     def hparams(self) -> Any:
         """The settings that may be arrays (`train.HParams`), from this config."""

@@ -15,6 +15,9 @@ Architecture, initialisation and the policy's squashed Gaussian follow the offic
   termination `z -> 2 x mlp_dim -> 1`;
 - `num_q` Q heads `[z, a] -> 2 x mlp_dim -> num_bins`, dropout (rate 0.01) after the first Linear of
   each;
+- optionally (ours, `obs_proximity` > 0), the encoder's input is a range scan's proximities
+  exp(-obs / obs_proximity) rather than its ranges, so that the few near returns (a row's stalks beside
+  the robot) are the large inputs and the many long or missed beams are near 0;
 - weights ~ N(0, 0.02^2) (`trunc_normal_(std=0.02)` truncates at +-2 absolute, i.e. at 100 std: a
   plain normal), biases 0, LayerNorm scale 1 and bias 0 (epsilon 1e-5, torch's); the reward head's
   and every Q head's last weight matrix zero;
@@ -287,6 +290,7 @@ class ModelDims:
     encoder: str = "mlp"  # "mlp" or "conv1d"
     num_channels: int = 32
     episodic: bool = False  # with a termination head
+    obs_proximity: float = 0.0  # > 0: the encoder sees exp(-obs / obs_proximity) (range scans; ours)
 
 
 def _init_kind(path: tuple[str, ...]) -> str:
@@ -383,6 +387,8 @@ class WorldModel:
 
     # Forward functions; each takes the full parameter dict.
     def encode(self, params: Params, obs: jax.Array) -> jax.Array:
+        if self.dims.obs_proximity > 0:  # ranges -> proximities: near returns large, misses ~0
+            obs = jnp.exp(-obs / self.dims.obs_proximity)
         return self.encoder.apply({"params": params["encoder"]}, obs)
 
     def next(self, params: Params, z: jax.Array, a: jax.Array) -> jax.Array:
