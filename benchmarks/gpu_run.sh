@@ -159,7 +159,7 @@ greenhouse-learned() {  # TD3 growers, 5 seeds at once, evaluated on held-out we
 }
 croprow-learned() {  # TD-MPC2 (LiDAR, ground truth) and PPO (LiDAR) on held-out crop-row fields; transfer, fine-tuning
   step ${CRL_LIMIT:-530} python3 benchmarks/croprow/learned.py --out "$RES/croprow_learned" \
-    --runs ${CRL_RUNS:-tdmpc2:croprow-gt,tdmpc2:croprow,ppo:croprow,tdmpc2:croprow:encoder=mlp} \
+    --runs ${CRL_RUNS:-tdmpc2:croprow-gt,tdmpc2:croprow,ppo:croprow,tdmpc2:croprow:encoder=conv1d,tdmpc2:croprow:obs_proximity=0.0} \
     --time-limit-s ${CRL_TRAIN_S:-50} --chunks ${CRL_CHUNKS:-4} --eval-episodes ${CRL_EPISODES:-100} \
     --eval-max-steps ${CRL_MAX_STEPS:-2400} --eval-settings ${CRL_SETTINGS:-noise:lidar_noise_std=0.02,lidar_dropout=0.05} \
     --finetune-setting ${CRL_FINETUNE:-noise} --finetune-envs tdmpc2:croprow --finetune-steps 50000 ${CRL_ARGS:-}

@@ -20,11 +20,14 @@ PRESETS = tdmpc2.Config.PRESETS
 
 
 @pytest.mark.parametrize("env,preset,encoder", [("croprow-gt", "croprow-gt", "mlp"),
-                                                 ("croprow", "croprow", "conv1d"),
+                                                 ("croprow", "croprow", "mlp"),
+                                                 ("croprow", "croprow-lidar-cpu", "mlp"),
                                                  ("croprow", "croprow-cpu", "mlp")])
 def test_croprow_presets_validate_and_build(env, preset, encoder):
     cfg = tdmpc2.Config(env=env, **PRESETS[preset])
     assert cfg.encoder == encoder and cfg.horizon == 3 and not cfg.episodic  # the source's settings
+    # the LiDAR presets encode proximities exp(-r / 0.5 m); features (and croprow-cpu, for either env) as given
+    assert cfg.obs_proximity == (0.5 / 6.0 if preset in ("croprow", "croprow-lidar-cpu") else 0.0)
     assert cfg.updates_per_iter >= 1 and cfg.seed_iters_for(cfg.episode_length_of(make(env)[1])) < cfg.num_iters
     loop, _ = tdmpc2.make_loop(cfg)
     state = jax.eval_shape(loop.init, jax.random.key(0))  # shapes only: the GPU sizes are not allocated

@@ -151,14 +151,15 @@ class Config(C.VectorStepSchedule):
                       "discount": 0.95, "tau": 0.05, "lr": 1e-3, "eval_episodes": 8},
         # The crop row on a GPU (`jaxrl-ag train croprow[-gt] tdmpc2` applies these): the source's
         # settings (_CROPROW_COMMON above), many envs at an update-to-data ratio of 1/32, 100k seed
-        # steps (sec. 4.4: "random behavior until 100k steps (the SEED BOOTSTRAP PHASE)"). The
-        # ground-truth features go through the state MLP, the 1081-beam scan through the 1-D
-        # convolutions (sec. 4.1: "a multi-stage CNN ... for high-dimensional LiDAR data (>50 dims)
-        # ... simple MLP encoding for low-dimensional state observations"; `encoder="mlp"` stays
-        # selectable). Replay: 1M transitions of 4 features; 512k scans (2 x 4.3 kB each: 4.4 GB).
+        # steps (sec. 4.4: "random behavior until 100k steps (the SEED BOOTSTRAP PHASE)"). Both
+        # observations go through the state MLP; the 1081-beam scan as proximities exp(-r / 0.5 m)
+        # (`obs_proximity`, ours): on a 2-core CPU the MLP over raw ranges never learned to steer,
+        # over proximities it drove every held-out field (docs/algos/tdmpc2.md, "Crop row"); the
+        # source's multi-stage CNN (sec. 4.1) stays selectable as `encoder="conv1d"`.
+        # Replay: 1M transitions of 4 features; 512k scans (2 x 4.3 kB each: 4.4 GB).
         "croprow-gt": {**_CROPROW_COMMON, "encoder": "mlp", "total_steps": 1_024_000,
                        "seed_steps": 102_400, "buffer_size": 1_024_000},
-        "croprow": {**_CROPROW_COMMON, "encoder": "conv1d", "num_channels": 32,
+        "croprow": {**_CROPROW_COMMON, "encoder": "mlp", "obs_proximity": 0.5 / 6.0, "num_channels": 32,
                     "total_steps": 2_048_000, "seed_steps": 102_400, "buffer_size": 512_000},
         # A 2-core CPU smoke size for either crop-row env (ours): the kinematic planar base, 8 envs,
         # a 32-wide latent, 64 samples; ~1-2 minutes. Measured in docs/algos/tdmpc2.md ("Crop row").
@@ -170,6 +171,10 @@ class Config(C.VectorStepSchedule):
                         "pretrain_updates": 200, "buffer_size": 4_000, "discount": 0.95,
                         "tau": 0.05, "lr": 1e-3, "num_logs": 8, "eval_episodes": 4},
     }
+    # The LiDAR on a 2-core CPU (ours): croprow-cpu with the scan as proximities, 8x the steps; ~7
+    # minutes, and it drives held-out fields (docs/algos/tdmpc2.md, "Crop row").
+    PRESETS["croprow-lidar-cpu"] = {**PRESETS["croprow-cpu"], "obs_proximity": 0.5 / 6.0,
+                                    "total_steps": 32_000, "buffer_size": 32_000}
 
     def __post_init__(self):
         name = type(self).__qualname__
