@@ -171,7 +171,7 @@ class Config(C.VectorStepSchedule):
                         "pretrain_updates": 200, "buffer_size": 4_000, "discount": 0.95,
                         "tau": 0.05, "lr": 1e-3, "num_logs": 8, "eval_episodes": 4},
     }
-    # The LiDAR on a 2-core CPU (ours): croprow-cpu with the scan as proximities, 8x the steps; ~7
+    # The LiDAR on a 2-core CPU (ours): croprow-cpu with the scan as proximities, 8x the steps; ~6
     # minutes, and it drives held-out fields (docs/algos/tdmpc2.md, "Crop row").
     PRESETS["croprow-lidar-cpu"] = {**PRESETS["croprow-cpu"], "obs_proximity": 0.5 / 6.0,
                                     "total_steps": 32_000, "buffer_size": 32_000}
