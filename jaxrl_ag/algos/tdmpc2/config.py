@@ -154,7 +154,7 @@ class Config(C.VectorStepSchedule):
         # steps (sec. 4.4: "random behavior until 100k steps (the SEED BOOTSTRAP PHASE)"). Both
         # observations go through the state MLP; the 1081-beam scan as proximities exp(-r / 0.5 m)
         # (`obs_proximity`, ours): on a 2-core CPU the MLP over raw ranges never learned to steer,
-        # over proximities it drove every held-out field (docs/algos/tdmpc2.md, "Crop row"); the
+        # over proximities it drove 16/16 held-out fields for 30 m (docs/algos/tdmpc2.md); the
         # source's multi-stage CNN (sec. 4.1) stays selectable as `encoder="conv1d"`.
         # Replay: 1M transitions of 4 features; 512k scans (2 x 4.3 kB each: 4.4 GB).
         "croprow-gt": {**_CROPROW_COMMON, "encoder": "mlp", "total_steps": 1_024_000,
@@ -172,7 +172,7 @@ class Config(C.VectorStepSchedule):
                         "tau": 0.05, "lr": 1e-3, "num_logs": 8, "eval_episodes": 4},
     }
     # The LiDAR on a 2-core CPU (ours): croprow-cpu with the scan as proximities, 8x the steps; ~6
-    # minutes, and it drives held-out fields (docs/algos/tdmpc2.md, "Crop row").
+    # minutes; it follows held-out rows, most to within 0.5 m of their end (docs/algos/tdmpc2.md).
     PRESETS["croprow-lidar-cpu"] = {**PRESETS["croprow-cpu"], "obs_proximity": 0.5 / 6.0,
                                     "total_steps": 32_000, "buffer_size": 32_000}
 
