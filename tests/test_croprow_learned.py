@@ -15,6 +15,7 @@ from jaxrl_ag.algos import tdmpc2
 from jaxrl_ag.algos.baselines import make_reference
 from jaxrl_ag.algos.common.policy_file import load_policy, save_policy
 from jaxrl_ag.core.registry import make
+from jaxrl_ag.envs.croprow.lidar_math import RANGE_MAX
 
 PRESETS = tdmpc2.Config.PRESETS
 
@@ -28,6 +29,8 @@ def test_croprow_presets_validate_and_build(env, preset, encoder):
     assert cfg.encoder == encoder and cfg.horizon == 3 and not cfg.episodic  # the source's settings
     # the LiDAR presets encode proximities exp(-r / 0.5 m); features (and croprow-cpu, for either env) as given
     assert cfg.obs_proximity == (0.5 / 6.0 if preset in ("croprow", "croprow-lidar-cpu") else 0.0)
+    if cfg.obs_proximity:  # 0.5 m in the observation's units (range / RANGE_MAX)
+        assert cfg.obs_proximity * RANGE_MAX == pytest.approx(0.5)
     assert cfg.updates_per_iter >= 1 and cfg.seed_iters_for(cfg.episode_length_of(make(env)[1])) < cfg.num_iters
     loop, _ = tdmpc2.make_loop(cfg)
     state = jax.eval_shape(loop.init, jax.random.key(0))  # shapes only: the GPU sizes are not allocated

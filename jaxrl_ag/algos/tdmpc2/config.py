@@ -25,6 +25,9 @@ SEED_POLICIES = ("random", "pid")
 # official 1M size (common/__init__.py: MODEL_SIZE[1]) rather than the 5M default, and 256 samples
 # rather than 512: with hundreds of envs the planner's cost is per env, and a decision then takes
 # 6.5 GFLOP of matmuls against 35.6 for the official 5M planner (plan_matmul_flops), 5.5x less.
+# The crop-row LiDAR's `obs_proximity`: 0.5 m over its 6 m range (envs/croprow/lidar_math.py RANGE_MAX;
+# the observation is range / 6 m), so the encoder sees exp(-r / 0.5 m).
+CROPROW_LIDAR_PROXIMITY = 0.5 / 6.0
 _CROPROW_COMMON: dict[str, Any] = {
     "horizon": 3, "episodic": False,
     "enc_dim": 256, "mlp_dim": 384, "latent_dim": 128, "num_enc_layers": 2, "num_q": 2,
@@ -159,7 +162,7 @@ class Config(C.VectorStepSchedule):
         # Replay: 1M transitions of 4 features; 512k scans (2 x 4.3 kB each: 4.4 GB).
         "croprow-gt": {**_CROPROW_COMMON, "encoder": "mlp", "total_steps": 1_024_000,
                        "seed_steps": 102_400, "buffer_size": 1_024_000},
-        "croprow": {**_CROPROW_COMMON, "encoder": "mlp", "obs_proximity": 0.5 / 6.0, "num_channels": 32,
+        "croprow": {**_CROPROW_COMMON, "encoder": "mlp", "obs_proximity": CROPROW_LIDAR_PROXIMITY, "num_channels": 32,
                     "total_steps": 2_048_000, "seed_steps": 102_400, "buffer_size": 512_000},
         # A 2-core CPU smoke size for either crop-row env (ours): the kinematic planar base, 8 envs,
         # a 32-wide latent, 64 samples; ~1-2 minutes. Measured in docs/algos/tdmpc2.md ("Crop row").
@@ -173,7 +176,7 @@ class Config(C.VectorStepSchedule):
     }
     # The LiDAR on a 2-core CPU (ours): croprow-cpu with the scan as proximities, 8x the steps; ~6
     # minutes; it follows held-out rows, most to within 0.5 m of their end (docs/algos/tdmpc2.md).
-    PRESETS["croprow-lidar-cpu"] = {**PRESETS["croprow-cpu"], "obs_proximity": 0.5 / 6.0,
+    PRESETS["croprow-lidar-cpu"] = {**PRESETS["croprow-cpu"], "obs_proximity": CROPROW_LIDAR_PROXIMITY,
                                     "total_steps": 32_000, "buffer_size": 32_000}
 
     def __post_init__(self):
